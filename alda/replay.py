@@ -1,0 +1,151 @@
+"""Replay buffer that stores every rendered frame once and rebuilds frame stacks at
+sample time.
+
+A frame stack of k frames repeats each frame in k consecutive observations, and the
+next observation repeats k-1 of them again; storing stacks for obs and next obs keeps
+each frame 2k times. Here frame i of the stream is stored once with its step index in the
+episode; the stack for frame i is frames [i-k+1 .. i] clipped at the episode's first
+frame (the environment repeats the first frame at reset). Transition i goes from frame i
+to frame i+1 with action[i], reward[i], not_done[i].
+
+Memory per transition at 64x64 RGB: 12,288 bytes of frame plus action, reward, flags
+and the step index (see `bytes_per_transition`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from alda.agents.base import Batch
+
+
+class ReplayBuffer:
+    def __init__(self, capacity: int, frame_shape: tuple[int, int, int], action_dim: int,
+                 frame_stack: int = 3, seed: int = 0):
+        if capacity < frame_stack + 1:
+            raise ValueError(f"capacity must be at least frame_stack + 1, got {capacity}")
+        self.capacity = int(capacity)
+        self.frame_shape = tuple(frame_shape)
+        self.action_dim = int(action_dim)
+        self.frame_stack = int(frame_stack)
+        self.frames = np.empty((capacity, *frame_shape), dtype=np.uint8)
+        self.actions = np.zeros((capacity, action_dim), dtype=np.float32)
+        self.rewards = np.zeros((capacity,), dtype=np.float32)
+        self.not_done = np.zeros((capacity,), dtype=np.float32)
+        # Step of the frame within its episode (0 at reset): bounds the stack.
+        self.episode_step = np.zeros((capacity,), dtype=np.int32)
+        # Whether a transition starts at this frame (false for an episode's last frame).
+        self.has_next = np.zeros((capacity,), dtype=np.bool_)
+        self.total = 0  # frames ever written; slot = position % capacity
+        self.rng = np.random.default_rng(seed)
+
+    # ------------------------------------------------------------------ writing
+    def _write_frame(self, frame: np.ndarray, step: int) -> None:
+        slot = self.total % self.capacity
+        self.frames[slot] = frame
+        self.episode_step[slot] = step
+        self.has_next[slot] = False
+        self.total += 1
+
+    def add_first(self, obs: np.ndarray) -> None:
+        """Start an episode with its reset observation (its newest frame is stored)."""
+        self._write_frame(obs[-3:], 0)
+
+    def add(self, action: np.ndarray, reward: float, next_obs: np.ndarray,
+            terminated: bool) -> None:
+        """Record the transition from the last stored frame; `terminated` is a true end
+        (a time-limit truncation is not, so the TD target bootstraps through it)."""
+        if self.total == 0:
+            raise RuntimeError("call add_first(obs) at the start of each episode")
+        prev = (self.total - 1) % self.capacity
+        self.actions[prev] = action
+        self.rewards[prev] = reward
+        self.not_done[prev] = 0.0 if terminated else 1.0
+        self.has_next[prev] = True
+        self._write_frame(next_obs[-3:], int(self.episode_step[prev]) + 1)
+
+    # ----------------------------------------------------------------- reading
+    def __len__(self) -> int:
+        """Number of transitions that can be sampled."""
+        return int(self.has_next[: min(self.total, self.capacity)].sum())
+
+    def _valid(self, pos: np.ndarray) -> np.ndarray:
+        """Positions whose transition and whole stack are still in the buffer."""
+        oldest = self.total - min(self.total, self.capacity)
+        slot = pos % self.capacity
+        back = np.minimum(self.episode_step[slot], self.frame_stack - 1)
+        return self.has_next[slot] & (pos + 1 < self.total) & (pos - back >= oldest)
+
+    def sample_positions(self, batch_size: int) -> np.ndarray:
+        oldest = self.total - min(self.total, self.capacity)
+        if len(self) == 0:
+            raise RuntimeError("replay buffer is empty")
+        out = np.empty(0, dtype=np.int64)
+        while out.size < batch_size:
+            pos = self.rng.integers(oldest, self.total, size=2 * batch_size)
+            out = np.concatenate([out, pos[self._valid(pos)]])
+        return out[:batch_size]
+
+    def stacks(self, pos: np.ndarray) -> np.ndarray:
+        """(N, 3k, H, W) uint8 frame stacks ending at positions `pos`."""
+        k = self.frame_stack
+        step = self.episode_step[pos % self.capacity]
+        offsets = np.arange(k - 1, -1, -1)  # oldest first
+        src = pos[:, None] - np.minimum(offsets[None, :], step[:, None])
+        stack = self.frames[src % self.capacity]  # (N, k, 3, H, W)
+        return stack.reshape(len(pos), k * self.frame_shape[0], *self.frame_shape[1:])
+
+    def sample(self, batch_size: int) -> Batch:
+        pos = self.sample_positions(batch_size)
+        slot = pos % self.capacity
+        return Batch(
+            obs=torch.from_numpy(self.stacks(pos)),
+            next_frame=torch.from_numpy(self.frames[(pos + 1) % self.capacity]),
+            action=torch.from_numpy(self.actions[slot]),
+            reward=torch.from_numpy(self.rewards[slot][:, None]),
+            not_done=torch.from_numpy(self.not_done[slot][:, None]),
+        )
+
+    # ---------------------------------------------------------------- size, I/O
+    def bytes_per_transition(self) -> float:
+        arrays = (self.frames, self.actions, self.rewards, self.not_done, self.episode_step,
+                  self.has_next)
+        return sum(a.nbytes for a in arrays) / self.capacity
+
+    def planned_bytes(self) -> int:
+        return int(self.bytes_per_transition() * self.capacity)
+
+    _ARRAYS = ("frames", "actions", "rewards", "not_done", "episode_step", "has_next")
+
+    def save(self, directory: str | Path) -> None:
+        """Write the filled part and the sampler state into `directory` (created)."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        n = min(self.total, self.capacity)
+        for name in self._ARRAYS:
+            with open(directory / f"{name}.npy", "wb") as f:
+                np.save(f, getattr(self, name)[:n])
+                f.flush()
+                os.fsync(f.fileno())
+        meta = {"total": self.total, "capacity": self.capacity, "frame_stack": self.frame_stack,
+                "frame_shape": list(self.frame_shape), "action_dim": self.action_dim,
+                "rng": self.rng.bit_generator.state}
+        (directory / "meta.json").write_text(json.dumps(meta))
+
+    def load(self, directory: str | Path) -> None:
+        directory = Path(directory)
+        meta = json.loads((directory / "meta.json").read_text())
+        if (meta["capacity"], meta["frame_stack"], tuple(meta["frame_shape"]),
+                meta["action_dim"]) != (self.capacity, self.frame_stack, self.frame_shape,
+                                        self.action_dim):
+            raise ValueError(f"replay buffer in {directory} has a different shape: {meta}")
+        for name in self._ARRAYS:
+            data = np.load(directory / f"{name}.npy")
+            getattr(self, name)[: len(data)] = data
+        self.total = int(meta["total"])
+        self.rng.bit_generator.state = meta["rng"]
