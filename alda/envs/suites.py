@@ -1,0 +1,82 @@
+"""The evaluation suites as compositions of :class:`~alda.envs.dmc.Distraction` hooks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+
+from alda.envs.dmc import Distraction, PixelDMC, parse_task
+from alda.errors import AldaError
+
+SUITES: tuple[str, ...] = (
+    "train",
+    "color_easy",
+    "color_hard",
+    "video_easy",
+    "video_hard",
+    "distracting_cs",
+)
+DCS_INTENSITIES: tuple[float, ...] = (0.025, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5)
+
+
+def check_suite(suite: str) -> str:
+    if suite not in SUITES:
+        raise AldaError(f"unknown suite {suite!r}: accepted suites are {', '.join(SUITES)}")
+    return suite
+
+
+def check_intensity(intensity: float) -> float:
+    for allowed in DCS_INTENSITIES:
+        if abs(float(intensity) - allowed) < 1e-9:
+            return allowed
+    raise AldaError(
+        f"unsupported distracting_cs intensity {intensity!r}: accepted values are "
+        f"{', '.join(str(v) for v in DCS_INTENSITIES)}"
+    )
+
+
+def build_distractions(
+    suite: str,
+    domain: str,
+    image_size: int,
+    colors: str | Path | None,
+    videos: str | Path | None,
+    intensity: float,
+) -> list[Distraction]:
+    if suite == "train":
+        return []
+    raise AldaError(f"suite {suite!r} is not available yet")
+
+
+def make_env(
+    task: str,
+    suite: str = "train",
+    seed: int = 0,
+    image_size: int = 64,
+    frame_stack: int = 3,
+    action_repeat: int | None = None,
+    colors: str | Path | None = None,
+    videos: str | Path | None = None,
+    intensity: float = 0.025,
+) -> gym.Env:
+    """One pixel environment of ``task`` under ``suite`` (see docs/environments.md).
+
+    ``colors``: a presets file (.json or .pt) for color_easy/color_hard; ``videos``: an mp4
+    folder (DMCGB layout) or a DAVIS-2017 tree for the video suites and distracting_cs;
+    ``intensity``: the distracting_cs difficulty.
+    """
+    check_suite(suite)
+    domain, _ = parse_task(task)
+    if suite == "distracting_cs":
+        intensity = check_intensity(intensity)
+    distractions = build_distractions(suite, domain, int(image_size), colors, videos, intensity)
+    return PixelDMC(
+        task,
+        seed=seed,
+        image_size=image_size,
+        frame_stack=frame_stack,
+        action_repeat=action_repeat,
+        distractions=distractions,
+        suite_name=suite,
+    )
