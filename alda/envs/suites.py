@@ -46,7 +46,19 @@ def build_distractions(
 ) -> list[Distraction]:
     if suite == "train":
         return []
-    raise AldaError(f"suite {suite!r} is not available yet")
+    if suite in ("color_easy", "color_hard"):
+        from alda.envs.colors import ColorPresets, presets_for
+
+        presets, source = presets_for(suite, colors)
+        return [ColorPresets(suite, presets, source)]
+    from alda.envs.videos import VideoBackground, open_videos
+
+    source = open_videos(videos, suite)
+    if suite in ("video_easy", "video_hard"):
+        return [VideoBackground(suite, source)]
+    from alda.envs.distracting import dcs_distractions
+
+    return dcs_distractions(domain, intensity, source, image_size)
 
 
 def make_env(
