@@ -1,16 +1,128 @@
-"""The `alda` command: `alda train`, `alda eval`, `alda bench`, `alda envs ...`."""
+"""The `alda` command.
+
+  alda train [--config NAME|FILE] [--out DIR] [--force] [key=value ...]
+  alda train --resume DIR
+  alda eval CHECKPOINT [--suite SUITE] [--episodes N]
+  alda bench [--json]
+  alda envs show TASK --suites train,color_hard --out grid.png
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
+import time
+from pathlib import Path
 
 from alda.errors import AldaError
 
 
+def _train(args: argparse.Namespace) -> int:
+    from alda.config import Config, EnvConfig, TrainConfig, make_config
+    from alda.train import Trainer, config_from_run
+
+    if args.help_config:
+        for section, cls in (("env", EnvConfig), ("train", TrainConfig)):
+            for f in dataclasses.fields(cls):
+                default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+                print(f"{section}.{f.name} = {default!r}")
+        from alda.agents import agent_class
+
+        for f in dataclasses.fields(agent_class(Config.agent_name).config_class):
+            print(f"agent.{f.name} = {f.default!r}")
+        return 0
+    if args.resume:
+        if args.overrides or args.config:
+            raise AldaError("--resume takes the run's own config; drop --config and overrides")
+        run_dir = Path(args.resume)
+        if not run_dir.is_dir():
+            raise AldaError(f"cannot resume: run directory {run_dir} does not exist")
+        cfg = config_from_run(run_dir)
+        trainer = Trainer(cfg, run_dir, resume=True)
+    else:
+        cfg = make_config(args.config or "cpu", args.overrides)
+        out = Path(args.out) if args.out else Path("runs") / (
+            f"{cfg.env.task}-{cfg.agent_name}-seed{cfg.train.seed}-"
+            f"{time.strftime('%Y%m%d-%H%M%S')}")
+        print(f"alda: training {cfg.agent_name} on {cfg.env.task} for {cfg.train.steps} steps "
+              f"-> {out}", flush=True)
+        trainer = Trainer(cfg, out, force=args.force)
+    summary = trainer.run()
+    return 3 if summary.get("stopped") else 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    import torch
+
+    from alda.agents import agent_class
+    from alda.checkpoint import load_checkpoint
+    from alda.config import Config, build_dataclass
+    from alda.evaluate import make_suite_env, run_episodes
+
+    state = load_checkpoint(args.checkpoint)
+    cfg = build_dataclass(Config, state["config"])
+    if args.colors:
+        cfg.env.colors = args.colors
+    if args.videos:
+        cfg.env.videos = args.videos
+    cls = agent_class(state["agent_name"])
+    agent = cls(tuple(state["obs_shape"]), state["action_dim"],
+                build_dataclass(cls.config_class, cfg.agent, prefix="agent"))
+    agent.load_train_state(state["agent"])
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    agent.to(device)
+    env = make_suite_env(cfg.env, args.suite, args.seed)
+    returns = run_episodes(agent, env, args.episodes, args.seed, video_path=args.video)
+    import numpy as np
+
+    print(f"{cfg.env.task} / {args.suite}: return {np.mean(returns):.1f} +- {np.std(returns):.1f}"
+          f" over {len(returns)} episodes (checkpoint step {state['step']})")
+    print("returns: " + ", ".join(f"{r:.1f}" for r in returns))
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from alda.bench import main as bench_main
+
+    return bench_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="alda", description=__doc__)
+    parser = argparse.ArgumentParser(prog="alda", description="ALDA: train, evaluate, "
+                                     "benchmark, and look at the environments.")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("train", help="train an agent (no arguments: a small CPU experiment)")
+    p.add_argument("overrides", nargs="*", help="key=value config overrides, e.g. "
+                   "train.steps=1000 or batch_size=64")
+    p.add_argument("--config", help="built-in preset (walker_walk, cartpole_balance, "
+                   "finger_spin, ball_in_cup_catch, cpu, ...) or a YAML file; default: cpu")
+    p.add_argument("--out", help="run directory (default: runs/<task>-<agent>-seed<N>-<time>)")
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    p.add_argument("--force", action="store_true",
+                   help="move an existing --out directory aside instead of refusing")
+    p.add_argument("--help-config", action="store_true", help="list every config key")
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("eval", help="evaluate a checkpoint on a suite")
+    p.add_argument("checkpoint")
+    p.add_argument("--suite", default="train")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--colors", help="colour presets file for color_easy/color_hard")
+    p.add_argument("--videos", help="mp4 folder or DAVIS tree for the video suites")
+    p.add_argument("--video", help="save the first episode as this mp4")
+    p.set_defaults(func=_eval)
+
+    p = sub.add_parser("bench", help="update and environment speed benchmark")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--action-dim", type=int, default=6)
+    p.add_argument("--repeats", type=int, default=5)
+    p.set_defaults(func=_bench)
+
     from alda.envs.cli import add_envs_parser
 
     add_envs_parser(sub)
@@ -25,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     except AldaError as exc:
         print(f"alda: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("alda: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -99,6 +99,15 @@ class ALDAConfig:
             raise ValueError(f"impossible value for agent.{bad[0]}: {getattr(self, bad[0])}")
 
 
+def soft_td_target(reward: torch.Tensor, not_done: torch.Tensor, discount: float,
+                   target_q1: torch.Tensor, target_q2: torch.Tensor, alpha: torch.Tensor,
+                   next_log_pi: torch.Tensor) -> torch.Tensor:
+    """y = r + not_done * discount * (min(Q1', Q2') - alpha * log pi(a'|s')).
+
+    `not_done` is 0 only at true terminations; a time-limit end bootstraps."""
+    return reward + not_done * discount * (torch.min(target_q1, target_q2) - alpha * next_log_pi)
+
+
 def psnr(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Peak signal-to-noise ratio (dB) of sigmoid(logits) against images in [0, 1]."""
     mse = (torch.sigmoid(logits.float()) - target).pow(2).flatten(1).mean(1)
@@ -239,8 +248,8 @@ class SACALDA(Agent):
             z_next_target = self.encode_stack(batch.next_obs, target=True)
             e_target = self.critic_projection_target(self.embed(z_next_target, target=True))
             tq1, tq2 = self.critic_target(e_target, next_pi)
-            target_v = torch.min(tq1, tq2) - self.alpha.detach() * next_log_pi
-            target_q = batch.reward + batch.not_done * self.config.discount * target_v
+            target_q = soft_td_target(batch.reward, batch.not_done, self.config.discount,
+                                      tq1, tq2, self.alpha.detach(), next_log_pi)
         q1, q2 = self.critic(self.critic_projection(self.embed(z_obs)), batch.action)
         loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
         return loss, {"critic_loss": loss, "q1": q1.mean(), "q2": q2.mean(),

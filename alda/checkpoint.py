@@ -1,0 +1,110 @@
+"""Checkpoints that survive crashes: atomic writes (temporary file, fsync, rename), a
+SHA-256 checksum beside each file, the previous good checkpoint kept until the new one
+is complete, and a clear error for truncated or corrupted files."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from alda.errors import AldaError
+
+FORMAT = "alda-checkpoint-v1"
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
+    """Write `state` to `path` atomically, with `path.sha256` holding its checksum."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    torch.save({"format": FORMAT, **state}, buf)
+    data = buf.getvalue()
+    digest = hashlib.sha256(data).hexdigest()
+    atomic_write_bytes(path, data)
+    atomic_write_bytes(path.with_name(path.name + ".sha256"),
+                       json.dumps({"sha256": digest, "bytes": len(data)}).encode())
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Load and verify a checkpoint; AldaError when missing, truncated, corrupted or foreign."""
+    path = Path(path)
+    if not path.is_file():
+        raise AldaError(f"checkpoint not found: {path}")
+    data = path.read_bytes()
+    sidecar = path.with_name(path.name + ".sha256")
+    if sidecar.is_file():
+        try:
+            expected = json.loads(sidecar.read_text())
+        except ValueError:
+            raise AldaError(f"checkpoint checksum file is corrupted: {sidecar}") from None
+        if len(data) != expected.get("bytes"):
+            raise AldaError(f"checkpoint {path} is truncated: {len(data)} bytes, "
+                            f"expected {expected.get('bytes')}")
+        if hashlib.sha256(data).hexdigest() != expected.get("sha256"):
+            raise AldaError(f"checkpoint {path} is corrupted: SHA-256 does not match {sidecar.name}")
+    try:
+        state = torch.load(io.BytesIO(data), map_location=map_location, weights_only=True)
+    except Exception as exc:  # any unpickling failure means the file is not ours or is damaged
+        raise AldaError(f"{path} is not a readable alda checkpoint ({type(exc).__name__}: "
+                        f"{str(exc).splitlines()[0][:200]})") from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise AldaError(f"{path} is not an alda checkpoint (expected format {FORMAT})")
+    return state
+
+
+class CheckpointDir:
+    """`run/checkpoints/step_000123.pt` files; keeps the newest `keep` good ones."""
+
+    def __init__(self, directory: str | Path, keep: int = 2):
+        self.dir = Path(directory)
+        self.keep = max(1, keep)
+
+    def paths(self) -> list[Path]:
+        if not self.dir.is_dir():
+            return []
+        return sorted(self.dir.glob("step_*.pt"))
+
+    def save(self, step: int, state: dict[str, Any]) -> Path:
+        path = save_checkpoint(self.dir / f"step_{step:09d}.pt", state)
+        # Only once the new one is complete do older ones go.
+        for old in self.paths()[: -self.keep]:
+            old.unlink(missing_ok=True)
+            old.with_name(old.name + ".sha256").unlink(missing_ok=True)
+            shutil.rmtree(old.with_suffix(".buffer"), ignore_errors=True)
+        return path
+
+    def latest_good(self, map_location: str | torch.device = "cpu"
+                    ) -> tuple[Path, dict[str, Any]] | None:
+        """Newest checkpoint that verifies; damaged newer ones are reported and skipped."""
+        for path in reversed(self.paths()):
+            try:
+                return path, load_checkpoint(path, map_location)
+            except AldaError as exc:
+                print(f"alda: warning: skipping {exc}", flush=True)
+        return None

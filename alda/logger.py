@@ -1,0 +1,100 @@
+"""Metrics to CSV and TensorBoard, and a progress line with steps, steps/s and ETA."""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+class CSVLog:
+    """Append-only CSV whose header grows when new columns appear (the file is then
+    rewritten once with the wider header, so no row is lost)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.fields: list[str] = []
+        self.rows: list[dict[str, Any]] = []
+        if self.path.exists():  # resume: keep what is there
+            with open(self.path, newline="") as f:
+                reader = csv.DictReader(f)
+                self.fields = list(reader.fieldnames or [])
+                self.rows = list(reader)
+
+    def truncate_after(self, step: int) -> None:
+        """Drop rows logged after `step` (on resume from a checkpoint at `step`)."""
+        kept = [r for r in self.rows if int(float(r["step"])) <= step]
+        if len(kept) != len(self.rows):
+            self.rows = kept
+            self._rewrite()
+
+    def _rewrite(self) -> None:
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=self.fields, restval="")
+            w.writeheader()
+            w.writerows(self.rows)
+        tmp.replace(self.path)
+
+    def write(self, row: dict[str, Any]) -> None:
+        row = {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
+        new = [k for k in row if k not in self.fields]
+        self.rows.append(row)
+        if new or not self.path.exists():
+            self.fields += new
+            self._rewrite()
+        else:
+            with open(self.path, "a", newline="") as f:
+                csv.DictWriter(f, fieldnames=self.fields, restval="").writerow(row)
+
+
+class TensorBoard:
+    def __init__(self, directory: str | Path, enabled: bool = True):
+        self.writer = None
+        if enabled:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError:  # tensorboard is a dependency; tolerate its absence anyway
+                return
+            self.writer = SummaryWriter(str(directory))
+
+    def scalars(self, prefix: str, values: dict[str, float], step: int) -> None:
+        if self.writer is None:
+            return
+        for k, v in values.items():
+            if isinstance(v, (int, float)):
+                self.writer.add_scalar(f"{prefix}/{k}", v, step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def format_duration(seconds: float) -> str:
+    seconds = int(max(0, seconds))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
+
+
+class Progress:
+    """One line per report: `step 1200/5000 (24%) | 3.1 steps/s | ETA 20:25 | ...`."""
+
+    def __init__(self, total: int, start: int = 0, stream=None):
+        self.total, self.start_step = total, start
+        self.t0 = time.time()
+        self.stream = stream or sys.stdout
+
+    def rate(self, step: int) -> float:
+        return (step - self.start_step) / max(time.time() - self.t0, 1e-9)
+
+    def report(self, step: int, extra: str = "") -> None:
+        rate = self.rate(step)
+        eta = (self.total - step) / rate if rate > 0 else float("nan")
+        pct = 100.0 * step / max(self.total, 1)
+        eta_s = format_duration(eta) if eta == eta else "--:--"
+        line = (f"step {step}/{self.total} ({pct:.0f}%) | {rate:.2f} steps/s | "
+                f"elapsed {format_duration(time.time() - self.t0)} | ETA {eta_s}")
+        print(line + (f" | {extra}" if extra else ""), file=self.stream, flush=True)
