@@ -100,6 +100,10 @@ class DCSBackground(Distraction):
         upload_texture(self.physics, self.tex_id)
         self._dirty = False
 
+    def describe(self) -> str:
+        return (f"distracting_cs background: first {self.n_videos} of "
+                f"{self.source.description}")
+
 
 def _cart2sphere(v: np.ndarray) -> np.ndarray:
     r = float(np.linalg.norm(v))
@@ -153,6 +157,10 @@ class DCSCamera(Distraction):
         self.zoom_in, self.zoom_out = 0.5 * s, 1.5 * s
         self.upper_quadrant = domain != "reacher"
         self.path: list[np.ndarray] = []  # (radius, azimuth, polar, roll) per render
+        self.intensity = s
+
+    def describe(self) -> str:
+        return f"camera motion at {self.intensity}"
 
     def setup(self, env: PixelDMC, model_source: Callable[[], XmlAssets]) -> None:
         self.physics = env.physics
@@ -249,6 +257,9 @@ class DCSColor(Distraction):
     def __init__(self, intensity: float) -> None:
         self.max_delta = float(intensity)
         self.step_std = 0.03 * float(intensity)
+
+    def describe(self) -> str:
+        return f"material colours +-{self.max_delta}"
 
     def setup(self, env: PixelDMC, model_source: Callable[[], XmlAssets]) -> None:
         self.physics = env.physics
