@@ -1,0 +1,54 @@
+"""Config validation: every bad input is one clear AldaError naming the problem."""
+
+import pytest
+
+from alda.config import load_preset, make_config, preset_names
+from alda.errors import AldaError
+
+
+def test_presets_resolve_and_match_the_paper():
+    assert {"walker_walk", "cartpole_balance", "finger_spin", "ball_in_cup_catch",
+            "cpu"} <= set(preset_names())
+    cfg = make_config("walker_walk")
+    assert cfg.env.task == "walker-walk" and cfg.train.batch_size == 128
+    assert cfg.train.steps == 500_000 and cfg.train.eval_every == 10_000
+    assert cfg.agent["beta"] == 100.0 and cfg.agent["quantization_weight"] == 0.0
+    assert make_config("finger_spin").agent["quantization_weight"] == pytest.approx(0.01)
+
+
+def test_overrides_dotted_and_bare():
+    cfg = make_config("cpu", ["train.steps=10", "batch_size=8", "agent.beta=10",
+                              "eval_suites=[train]"])
+    assert cfg.train.steps == 10 and cfg.train.batch_size == 8
+    assert cfg.agent["beta"] == 10.0 and cfg.train.eval_suites == ["train"]
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["train.stpes=10"], "did you mean train.steps"),
+    (["bacth_size=3"], "did you mean batch_size"),
+    (["agent.betta=3"], "did you mean agent.beta"),
+    (["train.steps=ten"], "train.steps: expected int"),
+    (["agent.reuse_encoder_pass=maybe"], "expected bool"),
+    (["agent.precision=fp8"], "agent.precision"),
+    (["batch_size=200", "buffer_capacity=100"], "larger than train.buffer_capacity"),
+    (["frame_stack=0"], "frame_stack must be >= 1"),
+    (["env.colors=/no/such/file.json"], "path does not exist"),
+    (["eval_suites=[train,color_harder]"], "unknown suite 'color_harder'"),
+    (["seed"], "not of the form key=value"),
+    (["agent.beta=-1"], "impossible value for agent.beta"),
+])
+def test_bad_config_is_one_clear_error(overrides, message):
+    with pytest.raises(AldaError, match=message.replace("[", r"\[").replace(".", r"\.")):
+        make_config("cpu", overrides)
+
+
+def test_unknown_preset_lists_the_accepted_ones():
+    with pytest.raises(AldaError, match="built-in presets: .*walker_walk"):
+        load_preset("walker_run_fast")
+
+
+def test_invalid_yaml_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("train: [unclosed\n")
+    with pytest.raises(AldaError, match="not valid YAML"):
+        load_preset(str(bad))
