@@ -223,3 +223,21 @@ def test_cli_bench_json(capsys):
     assert rc == 0 and set(report["suites"]) == {"train", "color_easy"}
     assert report["suites"]["train"]["vs_train"] == 1.0
     assert report["suites"]["color_easy"]["steps"] == 4 and report["machine"]["cores"]
+
+
+def test_missing_gl_backend_is_one_clear_error(tmp_path):
+    import subprocess
+    import sys
+
+    from alda.envs import rendering
+
+    if rendering._osmesa_installed():
+        pytest.skip("OSMesa is installed here; cannot provoke a missing backend")
+    env = dict(os.environ, MUJOCO_GL="osmesa", PYOPENGL_PLATFORM="osmesa")
+    proc = subprocess.run(
+        [sys.executable, "-m", "alda.cli", "envs", "show", "cartpole-balance", "--out",
+         str(tmp_path / "x.png")], env=env, capture_output=True, text=True, timeout=120,
+    )
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1
+    assert "headless OpenGL" in lines[0] and "MUJOCO_GL=egl" in lines[0]

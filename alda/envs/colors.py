@@ -155,6 +155,14 @@ def generated_presets(
 def presets_for(suite: str, path: str | Path | None) -> tuple[list[ColorPreset], str]:
     """The presets a colour suite uses and a one-line description of where they came from."""
     if path is not None:
+        path = Path(path).expanduser()
+        if path.is_dir():  # a data folder holding color_easy.json / color_hard.pt ...
+            found = [path / f"{suite}{ext}" for ext in (".json", ".pt")]
+            found = [p for p in found if p.is_file()]
+            if not found:
+                raise AldaError(f"no {suite}.json or {suite}.pt in colour presets folder "
+                                f"{str(path)!r}")
+            path = found[0]
         presets = load_presets(path)
         return presets, f"{len(presets)} presets from {path}"
     presets = generated_presets(suite)

@@ -38,7 +38,7 @@ def camera_for(domain: str) -> int:
 
 def parse_task(task: str) -> tuple[str, str]:
     """``domain-task`` -> (domain, task); domains use underscores, so split on the first '-'."""
-    from dm_control import suite
+    suite = rendering.import_suite()
 
     valid = sorted(f"{d}-{t}" for d, t in suite.ALL_TASKS)
     if not isinstance(task, str) or "-" not in task:
@@ -152,7 +152,7 @@ def _load_dm_env(domain: str, task: str, random_state: np.random.RandomState, di
     assets)``; that call is intercepted for the duration of ``suite.load`` so the edited
     model is the only one compiled.
     """
-    from dm_control import suite
+    suite = rendering.import_suite()
 
     module = importlib.import_module(f"dm_control.suite.{domain}")
     physics_cls = module.Physics

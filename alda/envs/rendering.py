@@ -101,6 +101,15 @@ def render_error(exc: BaseException) -> AldaError:
     )
 
 
+def import_suite():
+    """``dm_control.suite``; its import opens the GL backend, so failures there are GL's."""
+    try:
+        from dm_control import suite
+    except Exception as exc:  # PyOpenGL raises AttributeError/ImportError without a library
+        raise render_error(exc) from exc
+    return suite
+
+
 def upload_texture(physics, texture_id: int) -> None:
     """Send ``model.tex_data`` of one texture to this physics' GL context."""
     import mujoco

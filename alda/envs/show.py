@@ -76,7 +76,7 @@ def save_grid(images: dict[str, list[np.ndarray]], out: str | Path, title: str =
                 ax.set_ylabel(suite, fontsize=9)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout(pad=0.3)
+    fig.tight_layout(pad=0.3, rect=(0, 0, 1, 0.97 if title else 1))
     fig.savefig(out, dpi=100)
     plt.close(fig)
     return out

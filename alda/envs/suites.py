@@ -74,7 +74,8 @@ def make_env(
 ) -> gym.Env:
     """One pixel environment of ``task`` under ``suite`` (see docs/environments.md).
 
-    ``colors``: a presets file (.json or .pt) for color_easy/color_hard; ``videos``: an mp4
+    ``colors``: a presets file (.json or .pt) for color_easy/color_hard, or a folder
+    holding ``color_easy.json`` / ``color_hard.pt`` etc.; ``videos``: an mp4
     folder (DMCGB layout) or a DAVIS-2017 tree for the video suites and distracting_cs;
     ``intensity``: the distracting_cs difficulty.
     """
