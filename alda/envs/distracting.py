@@ -115,6 +115,15 @@ def _sphere2cart(s: np.ndarray) -> np.ndarray:
     return np.array([r * np.sin(v) * np.cos(h), r * np.sin(v) * np.sin(h), r * np.cos(v)])
 
 
+def _clip_range(lim: tuple, start: float, lo: float, hi: float) -> tuple[float, float]:
+    """Intersect a range with [lo, hi]; a camera starting outside keeps its start value
+    (clipped into [lo, hi]) instead of an empty range."""
+    a, b = max(lim[0], lo), min(lim[1], hi)
+    if a > b:
+        a = b = float(np.clip(start, lo, hi))
+    return a, b
+
+
 def _look_at(target: np.ndarray, position: np.ndarray, keep_up: bool) -> np.ndarray:
     """Camera rotation (columns = camera x, y, z in world) looking from position at target.
 
@@ -195,8 +204,8 @@ class DCSCamera(Distraction):
         self.h_lim = (h - self.h_delta, h + self.h_delta)
         self.v_lim = (v - self.v_delta, v + self.v_delta)
         if self.upper_quadrant:
-            self.v_lim = (max(self.v_lim[0], 0.0), min(self.v_lim[1], np.pi / 2))
-            self.h_lim = (max(self.h_lim[0], -np.pi), min(self.h_lim[1], 0.0))
+            self.v_lim = _clip_range(self.v_lim, v, 0.0, np.pi / 2)
+            self.h_lim = _clip_range(self.h_lim, h, -np.pi, 0.0)
         self.r_lim = (max(r * (1 - self.zoom_in), 0.0), r * (1 + self.zoom_out))
         self.roll_lim = (-self.roll_delta, self.roll_delta)
         self.sphere = np.array([
