@@ -67,7 +67,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
             raise AldaError(f"checkpoint {path} is truncated: {len(data)} bytes, "
                             f"expected {expected.get('bytes')}")
         if hashlib.sha256(data).hexdigest() != expected.get("sha256"):
-            raise AldaError(f"checkpoint {path} is corrupted: SHA-256 does not match {sidecar.name}")
+            raise AldaError(f"checkpoint {path} is corrupted: SHA-256 does not match "
+                            f"{sidecar.name}")
     try:
         state = torch.load(io.BytesIO(data), map_location=map_location, weights_only=True)
     except Exception as exc:  # any unpickling failure means the file is not ours or is damaged

@@ -54,7 +54,8 @@ class AssociativeLatent(nn.Module):
 
     @staticmethod
     def straight_through(z: torch.Tensor, z_d: torch.Tensor) -> torch.Tensor:
-        """Value of z_d, gradient of z: what the decoder sees, so reconstruction trains the encoder."""
+        """Value of z_d, gradient of z: what the decoder sees, so that the reconstruction
+        loss trains the encoder."""
         return z + (z_d - z).detach()
 
     def extra_repr(self) -> str:

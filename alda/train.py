@@ -30,7 +30,7 @@ from alda.agents import agent_class
 from alda.checkpoint import CheckpointDir
 from alda.config import Config, build_dataclass, to_dict
 from alda.errors import AldaError
-from alda.evaluate import EVAL_SEED_OFFSET, Evaluator, SuiteResult, make_suite_env, run_episodes
+from alda.evaluate import EVAL_SEED_OFFSET, Evaluator, SuiteResult, make_suite_env
 from alda.logger import CSVLog, Progress, TensorBoard, format_duration
 from alda.plots import plot_curves
 from alda.replay import ReplayBuffer
@@ -122,6 +122,10 @@ class Trainer:
         self.step, self.episode, self.updates = 0, 0, 0
         self.next_eval = 0
         self.elapsed_before = 0.0
+        # Metrics of the current logging window (saved with checkpoints so a resumed run
+        # logs the same averages as an uninterrupted one).
+        self.window: dict[str, list[float]] = {}
+        self.returns: list[float] = []
         self._stop_signal: int | None = None
         if resume:
             self._resume()
@@ -165,7 +169,8 @@ class Trainer:
                 "obs_shape": list(self.env.observation_space.shape),
                 "action_dim": self.action_dim, "agent": self.agent.train_state(),
                 "step": self.step, "episode": self.episode, "updates": self.updates,
-                "next_eval": self.next_eval,
+                "next_eval": self.next_eval, "window": self.window,
+                "returns": self.returns,
                 "elapsed": self.elapsed_before + time.time() - self.t_start,
                 "torch_rng": torch.get_rng_state(),
                 "action_rng": json.dumps(self.rng.bit_generator.state)}
@@ -195,6 +200,7 @@ class Trainer:
         self.step, self.episode = state["step"], state["episode"]
         self.updates, self.next_eval = state["updates"], state["next_eval"]
         self.elapsed_before = state["elapsed"]
+        self.window, self.returns = state["window"], state["returns"]
         torch.set_rng_state(state["torch_rng"])
         self.rng.bit_generator.state = json.loads(state["action_rng"])
         buffer_dir = path.with_suffix(".buffer")
@@ -253,7 +259,8 @@ class Trainer:
     def run(self) -> dict[str, Any]:
         t = self.cfg.train
         self.t_start = time.time()
-        old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        old_handlers = {s: signal.signal(s, self._on_signal)
+                        for s in (signal.SIGTERM, signal.SIGINT)}
         try:
             return self._loop()
         finally:
@@ -267,13 +274,12 @@ class Trainer:
         t = self.cfg.train
         progress = Progress(t.steps, self.step)
         seed_updates = t.seed_updates if t.seed_updates is not None else t.seed_steps
-        window: dict[str, list[float]] = {}
-        returns: list[float] = []
+        window, returns = self.window, self.returns
         if self.step == 0 and t.eval_episodes:
             self.evaluate(random_policy=True)
         obs, _ = self.env.reset(seed=episode_seed(t.seed, self.episode))
         self.replay.add_first(obs)
-        ep_return, ep_start = 0.0, time.time()
+        ep_return = 0.0
         last_checkpoint_step = self.step
         while self.step < t.steps:
             if self.step >= self.next_eval and t.eval_episodes:

@@ -119,7 +119,7 @@ def test_codebook_fixed_without_quantisation_and_moves_with_it():
 
 def test_weight_decay_reaches_only_encoder_and_decoder(agent):
     decayed = set()
-    for name, opt in agent.optimizers().items():
+    for opt in agent.optimizers().values():
         for group in opt.param_groups:
             if group["weight_decay"]:
                 assert group["weight_decay"] == pytest.approx(0.1)

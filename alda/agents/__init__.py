@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 from alda.agents.base import Agent, Batch
-from alda.agents.sac_alda import ALDAConfig, SACALDA
+from alda.agents.sac_alda import SACALDA, ALDAConfig
 from alda.errors import AldaError
 
 AGENTS: dict[str, type[Agent]] = {SACALDA.name: SACALDA}

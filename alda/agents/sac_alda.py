@@ -118,7 +118,8 @@ class SACALDA(Agent):
     name = "alda"
     config_class = ALDAConfig
 
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, config: ALDAConfig | None = None):
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
+                 config: ALDAConfig | None = None):
         config = config or ALDAConfig()
         super().__init__(obs_shape, action_dim, config)
         c = config
@@ -264,7 +265,8 @@ class SACALDA(Agent):
         alpha_loss = (self.alpha * (-log_pi - self.target_entropy).detach()).mean()
         gauss_entropy = 0.5 * log_std.shape[1] * (1.0 + math.log(2 * math.pi)) + log_std.sum(-1)
         return loss, alpha_loss, {"actor_loss": loss, "alpha_loss": alpha_loss,
-                                  "entropy": -log_pi.mean(), "gaussian_entropy": gauss_entropy.mean()}
+                                  "entropy": -log_pi.mean(),
+                                  "gaussian_entropy": gauss_entropy.mean()}
 
     def alda_loss(self, batch: Batch, z_new: torch.Tensor) -> tuple[torch.Tensor, dict]:
         c = self.config

@@ -1,0 +1,169 @@
+"""`alda bench`: update speed (fp32, bf16, and the straightforward separate-pass
+computation as a baseline measured in the same run), achieved GFLOP/s counted with
+`torch.utils.flop_counter`, data-collection and evaluation speed, replay bytes per
+transition."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from alda.agents import make
+from alda.replay import ReplayBuffer
+from alda.train import cpu_model
+
+OBS = (9, 64, 64)
+
+
+def _filled_replay(action_dim: int, n: int = 2000, seed: int = 0) -> ReplayBuffer:
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(n + 10, (3, 64, 64), action_dim, 3, seed=seed)
+    for i in range(n):
+        if i % 250 == 0:
+            buf.add_first(rng.integers(0, 256, OBS, dtype=np.uint8))
+        buf.add(rng.uniform(-1, 1, action_dim), 0.0,
+                rng.integers(0, 256, OBS, dtype=np.uint8), False)
+    return buf
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def time_updates(agent_cfg: dict[str, Any], batch_size: int, action_dim: int, repeats: int,
+                 device: torch.device, buf: ReplayBuffer) -> tuple[float, float]:
+    """(median ms per update over `repeats` pairs of steps, GFLOP per update)."""
+    torch.manual_seed(0)
+    agent = make("alda", OBS, action_dim, agent_cfg).to(device)
+    batches = [buf.sample(batch_size) for _ in range(4)]
+    for s in range(2):  # warm-up (allocator, oneDNN kernels)
+        agent.update(batches[s], s)
+    with FlopCounterMode(display=False) as counter:
+        agent.update(batches[0], 0)
+        agent.update(batches[1], 1)
+    flops = counter.get_total_flops() / 2
+    times = []
+    for r in range(repeats):
+        _sync(device)
+        t0 = time.perf_counter()
+        agent.update(batches[r % 4], 2 * r)  # actor step (even) ...
+        agent.update(batches[(r + 1) % 4], 2 * r + 1)  # ... and one without
+        _sync(device)
+        times.append((time.perf_counter() - t0) / 2)
+    return 1000 * float(np.median(times)), flops / 1e9
+
+
+def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 2048) -> float:
+    a = torch.randn(n, n, device=device, dtype=dtype)
+    b = torch.randn(n, n, device=device, dtype=dtype)
+    for _ in range(2):
+        a @ b
+    _sync(device)
+    t0 = time.perf_counter()
+    reps = 5
+    for _ in range(reps):
+        a @ b
+    _sync(device)
+    return 2 * n**3 * reps / (time.perf_counter() - t0) / 1e9
+
+
+def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
+              action_dim_agent: bool = True) -> dict[str, Any]:
+    """Data collection (sampled actions) on train and evaluation (mean action) per suite:
+    agent steps/s including the agent's forward pass; episodes/s from the episode length."""
+    from alda.envs import make_env
+
+    out: dict[str, Any] = {}
+    for suite in suites:
+        env = make_env(task, suite, seed=0)
+        agent = make("alda", env.observation_space.shape, env.action_space.shape[0]).to(device)
+        agent.train(False)
+        obs, _ = env.reset(seed=0)
+        for mode in (["collect", "eval"] if suite == "train" else ["eval"]):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                obs, _, term, trunc, _ = env.step(agent.act(obs, sample=mode == "collect"))
+                if term or trunc:
+                    obs, _ = env.reset()
+            rate = steps / (time.perf_counter() - t0)
+            key = "collect" if mode == "collect" else suite
+            out[key] = {"steps_per_s": rate, "episodes_per_s": rate / env.max_agent_steps}
+        env.close()
+    return out
+
+
+def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 5, quick: bool = False,
+        env_steps: int = 200, task: str = "walker-walk") -> dict[str, Any]:
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    buf = _filled_replay(action_dim)
+    repeats = 2 if quick else repeats
+    results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {}}
+    variants = {
+        "fp32": {},
+        "bf16": {"precision": "bf16"},
+        "fp32_straightforward": {"reuse_encoder_pass": False},
+    }
+    for name, cfg in variants.items():
+        ms, gflop = time_updates(cfg, batch_size, action_dim, repeats, device, buf)
+        results["update_ms"][name] = ms
+        results["gflop_per_update"][name] = gflop
+        results["gflops_achieved"][name] = gflop / (ms / 1000)
+    peak32 = matmul_gflops(torch.float32, device)
+    peak16 = matmul_gflops(torch.bfloat16, device)
+    results["matmul_gflops"] = {"fp32": peak32, "bf16": peak16}
+    # The floor: this update's counted FLOPs (the unique frames only) at matmul speed.
+    results["floor_ms"] = {"fp32": 1000 * results["gflop_per_update"]["fp32"] / peak32,
+                           "bf16": 1000 * results["gflop_per_update"]["bf16"] / peak16}
+    results["speedup_vs_straightforward"] = {
+        k: results["update_ms"]["fp32_straightforward"] / results["update_ms"][k]
+        for k in ("fp32", "bf16")}
+    results["replay_bytes_per_transition"] = ReplayBuffer(
+        1000, (3, 64, 64), action_dim, 3).bytes_per_transition()
+    suites = ["train", "color_hard", "distracting_cs"]
+    results["env"] = env_speed(task, suites, 50 if quick else env_steps, device)
+    results["config"] = {"batch_size": batch_size, "action_dim": action_dim,
+                         "repeats": repeats, "task": task}
+    results["machine"] = {"cpu": cpu_model(), "cores": os.cpu_count(),
+                          "torch_threads": torch.get_num_threads(), "device": str(device),
+                          "gpu": torch.cuda.get_device_name() if device.type == "cuda" else None,
+                          "torch": torch.__version__, "python": platform.python_version()}
+    return results
+
+
+def format_table(r: dict[str, Any]) -> str:
+    m = r["machine"]
+    lines = [f"alda bench on {m['gpu'] or m['cpu']} ({m['cores']} cores, torch {m['torch']})",
+             f"update, batch {r['config']['batch_size']}, |A|={r['config']['action_dim']}:",
+             "| variant | ms/update | updates/s | GFLOP/update | GFLOP/s |",
+             "|---|---|---|---|---|"]
+    for k, ms in r["update_ms"].items():
+        lines.append(f"| {k} | {ms:.1f} | {1000 / ms:.2f} | "
+                     f"{r['gflop_per_update'][k]:.1f} | {r['gflops_achieved'][k]:.1f} |")
+    s = r["speedup_vs_straightforward"]
+    lines.append(f"speed-up over the straightforward computation: fp32 {s['fp32']:.2f}x, "
+                 f"bf16 {s['bf16']:.2f}x")
+    f, p = r["floor_ms"], r["matmul_gflops"]
+    lines.append(f"floor (counted FLOPs at large-matmul speed {p['fp32']:.0f} / {p['bf16']:.0f} "
+                 f"GFLOP/s): fp32 {f['fp32']:.0f} ms, bf16 {f['bf16']:.0f} ms")
+    lines.append(f"replay: {r['replay_bytes_per_transition']:.0f} bytes per transition")
+    lines.append(f"environment ({r['config']['task']}), agent steps/s with the agent's forward:")
+    for k, v in r["env"].items():
+        lines.append(f"  {k:15s} {v['steps_per_s']:6.1f} steps/s  "
+                     f"{v['episodes_per_s']:.3f} episodes/s")
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    r = run(batch_size=args.batch_size, action_dim=args.action_dim, repeats=args.repeats,
+            quick=args.quick)
+    print(json.dumps(r, indent=2) if args.json else format_table(r))
+    return 0
