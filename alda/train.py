@@ -302,17 +302,12 @@ class Trainer:
             ep_return += float(reward)
             self.step += 1
 
-            if terminated or truncated:
+            episode_over = terminated or truncated
+            if episode_over:
                 returns.append(ep_return)
                 self.episode += 1
                 self.tb.scalars("train", {"episode_return": ep_return}, self.step)
                 ep_return = 0.0
-                if (self.step - last_checkpoint_step >= t.checkpoint_every
-                        or self.step >= t.steps):
-                    self.save_checkpoint()
-                    last_checkpoint_step = self.step
-                obs, _ = self.env.reset(seed=episode_seed(t.seed, self.episode))
-                self.replay.add_first(obs)
 
             if self.step % t.log_every == 0 or self.step >= t.steps:
                 row = {"step": self.step, "episode": self.episode, "updates": self.updates,
@@ -333,6 +328,16 @@ class Trainer:
                     progress.report(self.step, extra)
                 window.clear()
                 returns.clear()
+
+            # Checkpoints come after the log row and before the next reset, so a resumed
+            # run continues exactly where the checkpoint was taken.
+            if episode_over:
+                if (self.step - last_checkpoint_step >= t.checkpoint_every
+                        or self.step >= t.steps):
+                    self.save_checkpoint()
+                    last_checkpoint_step = self.step
+                obs, _ = self.env.reset(seed=episode_seed(t.seed, self.episode))
+                self.replay.add_first(obs)
 
             if self._stop_signal is not None:
                 path = self.save_checkpoint()

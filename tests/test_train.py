@@ -1,0 +1,159 @@
+"""End to end: a tiny run, its run directory, resume after SIGKILL, SIGTERM, NaN guard,
+and the run directory's protection."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from alda.checkpoint import load_checkpoint
+from alda.cli import main
+from alda.config import make_config
+from alda.errors import AldaError
+from alda.train import DivergenceError, Trainer
+
+# 40 agent steps per episode (action repeat 25), 32x32 frames, small heads: seconds a run.
+TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
+        "train.seed_steps=20", "train.seed_updates=4", "train.batch_size=8",
+        "train.eval_episodes=1", "train.eval_suites=[train]", "train.log_every=20",
+        "agent.hidden_dim=32", "agent.embedding_size=32", "train.threads=1"]
+
+
+def tiny(*extra: str):
+    return make_config("cpu", TINY + list(extra))
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_tiny_run_writes_a_complete_run_directory(tmp_path):
+    cfg = tiny("train.steps=80", "train.eval_every=40", "train.checkpoint_every=40")
+    summary = Trainer(cfg, tmp_path / "run", quiet=True).run()
+    run = tmp_path / "run"
+    for name in ("config.yaml", "meta.json", "train.csv", "eval.csv", "curves.png",
+                 "summary.md", "summary.json"):
+        assert (run / name).is_file(), name
+    ckpts = sorted((run / "checkpoints").glob("step_*.pt"))
+    assert [p.name for p in ckpts] == ["step_000000040.pt", "step_000000080.pt"]
+    state = load_checkpoint(ckpts[-1])
+    assert state["step"] == 80 and state["episode"] == 2
+    evals = rows(run / "eval.csv")
+    assert {(r["policy"], int(r["step"])) for r in evals} == {
+        ("random", 0), ("agent", 0), ("agent", 40), ("agent", 80)}
+    train = rows(run / "train.csv")
+    assert [int(r["step"]) for r in train] == [20, 40, 60, 80]
+    assert float(train[-1]["psnr"]) > 0 and "critic_loss" in train[-1]
+    assert set(summary["suites"]["train"]) >= {"random", "untrained", "final", "best"}
+
+
+def test_existing_run_directory_is_never_overwritten(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "precious.txt").write_text("mine")
+    with pytest.raises(AldaError, match="already exists"):
+        Trainer(tiny("train.steps=1"), run, quiet=True)
+    assert (run / "precious.txt").read_text() == "mine"
+    Trainer(tiny("train.steps=1"), run, force=True, quiet=True)  # --force moves it aside
+    aside = [p for p in tmp_path.iterdir() if p.name.startswith("run.old-")]
+    assert len(aside) == 1 and (aside[0] / "precious.txt").read_text() == "mine"
+
+
+def test_nan_loss_stops_with_a_diagnostic_and_keeps_the_checkpoint(tmp_path, monkeypatch):
+    cfg = tiny("train.steps=200", "train.checkpoint_every=40", "train.eval_episodes=0")
+    trainer = Trainer(cfg, tmp_path / "run", quiet=True)
+    original = trainer.agent.update
+
+    def poisoned(batch, step):
+        metrics = original(batch, step)
+        if step >= 50:
+            metrics["critic_loss"] = float("nan")
+        return metrics
+
+    monkeypatch.setattr(trainer.agent, "update", poisoned)
+    with pytest.raises(DivergenceError, match="critic_loss = nan") as err:
+        trainer.run()
+    assert "step 50" in str(err.value)
+    good = sorted((tmp_path / "run" / "checkpoints").glob("step_*.pt"))
+    assert [p.name for p in good] == ["step_000000040.pt"]
+    load_checkpoint(good[0])  # intact
+
+
+def _cli(args: list[str], **kw) -> subprocess.Popen:
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "alda.cli", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
+
+
+DETERMINISTIC = TINY + ["train.steps=200", "train.checkpoint_every=40",
+                        "train.eval_every=100", "train.deterministic=true"]
+COMPARED = ("step", "episode", "updates", "episode_return", "critic_loss", "actor_loss",
+            "bce", "psnr", "alpha", "q1")
+
+
+def _compare(a: Path, b: Path, after: int) -> None:
+    ra = [r for r in rows(a) if int(r["step"]) > after]
+    rb = [r for r in rows(b) if int(r["step"]) > after]
+    assert ra and len(ra) == len(rb)
+    for x, y in zip(ra, rb):
+        assert {k: x.get(k) for k in COMPARED} == {k: y.get(k) for k in COMPARED}
+
+
+def test_sigkill_then_resume_reproduces_the_uninterrupted_run(tmp_path):
+    full = _cli(["train", "--out", str(tmp_path / "full"), *DETERMINISTIC])
+    assert full.wait(timeout=600) == 0, full.stdout.read()
+
+    run = tmp_path / "killed"
+    proc = _cli(["train", "--out", str(run), *DETERMINISTIC])
+    deadline = time.time() + 300
+    while not list((run / "checkpoints").glob("step_000000080.pt")) and time.time() < deadline:
+        time.sleep(0.05)
+        assert proc.poll() is None, proc.stdout.read()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    resumed = _cli(["train", "--resume", str(run)])
+    out = resumed.communicate(timeout=600)[0]
+    assert resumed.returncode == 0, out
+    assert "resumed from" in out
+    last = load_checkpoint(sorted((run / "checkpoints").glob("step_*.pt"))[-1])
+    assert last["step"] == 200
+    _compare(tmp_path / "full" / "train.csv", run / "train.csv", after=80)
+    _compare(tmp_path / "full" / "eval.csv", run / "eval.csv", after=80)
+
+
+def test_sigterm_checkpoints_and_says_how_to_resume(tmp_path):
+    run = tmp_path / "run"
+    proc = _cli(["train", "--out", str(run), *TINY, "train.steps=100000",
+                 "train.eval_episodes=0"])
+    deadline = time.time() + 120
+    while not (run / "train.csv").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    out = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 3, out
+    assert f"alda train --resume {run}" in out
+    state = load_checkpoint(sorted((run / "checkpoints").glob("step_*.pt"))[-1])
+    assert 20 <= state["step"] < 100000
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    assert main(["train", "--out", str(tmp_path / "r"), "train.stpes=3"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("alda: error: unknown config key") and err.count("\n") == 1
+    assert main(["train", "--resume", str(tmp_path / "missing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path / "missing.pt")]) == 2
+    assert "checkpoint not found" in capsys.readouterr().err
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"a": 1}, foreign)
+    assert main(["eval", str(foreign)]) == 2
+    assert "not an alda checkpoint" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "r"), "env.task=walker-fly"]) == 2
+    assert "unknown task" in capsys.readouterr().err
