@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -84,11 +87,18 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 30,
 
 
 class Evaluator:
-    """Keeps one environment per suite, built once, and evaluates the agent on each."""
+    """Keeps one environment per suite, built once, and evaluates the agent on each.
 
-    def __init__(self, env_cfg: EnvConfig, suites: list[str], seed: int):
+    With `workers` > 0 the suites run in that many worker processes (spawned, one torch
+    thread each, environments cached per worker), each with a copy of the agent's
+    weights; the returns are identical to in-process evaluation.
+    """
+
+    def __init__(self, env_cfg: EnvConfig, suites: list[str], seed: int, workers: int = 0):
         self.env_cfg, self.suites, self.seed = env_cfg, list(suites), seed
+        self.workers = workers
         self.envs: dict[str, Any] = {}
+        self.pool: ProcessPoolExecutor | None = None
 
     def env(self, suite: str):
         if suite not in self.envs:
@@ -97,6 +107,8 @@ class Evaluator:
 
     def evaluate(self, agent: Agent, episodes: int, video_dir: Path | None = None,
                  tag: str = "") -> list[SuiteResult]:
+        if self.workers > 0:
+            return self._evaluate_in_workers(agent, episodes, video_dir, tag)
         results = []
         for suite in self.suites:
             video = video_dir / f"{tag}{suite}.mp4" if video_dir else None
@@ -105,7 +117,48 @@ class Evaluator:
             results.append(SuiteResult(suite, returns))
         return results
 
+    def _evaluate_in_workers(self, agent: Agent, episodes: int, video_dir: Path | None,
+                             tag: str) -> list[SuiteResult]:
+        if self.pool is None:
+            self.pool = ProcessPoolExecutor(self.workers,
+                                            mp_context=multiprocessing.get_context("spawn"))
+        weights = {k: v.detach().cpu() for k, v in agent.state_dict().items()}
+        spec = (type(agent).name, agent.obs_shape, agent.action_dim,
+                dataclasses.asdict(agent.config), weights)
+        futures = [self.pool.submit(_worker_episodes, spec, dataclasses.asdict(self.env_cfg),
+                                    suite, episodes, self.seed,
+                                    str(video_dir / f"{tag}{suite}.mp4") if video_dir else None)
+                   for suite in self.suites]
+        return [SuiteResult(s, f.result()) for s, f in zip(self.suites, futures)]
+
     def close(self) -> None:
         for env in self.envs.values():
             env.close()
         self.envs.clear()
+        if self.pool is not None:
+            self.pool.shutdown()
+            self.pool = None
+
+
+_WORKER_ENVS: dict[str, Any] = {}
+
+
+def _worker_episodes(spec: tuple, env_cfg: dict[str, Any], suite: str, episodes: int,
+                     seed: int, video_path: str | None) -> list[float]:
+    """Runs in a worker process: rebuild the agent from its weights, evaluate one suite."""
+    import torch
+
+    from alda.agents import agent_class
+    from alda.config import build_dataclass
+
+    torch.set_num_threads(1)
+    name, obs_shape, action_dim, agent_cfg, weights = spec
+    cls = agent_class(name)
+    agent = cls(obs_shape, action_dim, build_dataclass(cls.config_class, agent_cfg))
+    agent.load_state_dict(weights)
+    cfg = EnvConfig(**env_cfg)
+    key = f"{suite}:{sorted(env_cfg.items())}"
+    if key not in _WORKER_ENVS:
+        _WORKER_ENVS[key] = make_suite_env(cfg, suite, seed + EVAL_SEED_OFFSET)
+    return run_episodes(agent, _WORKER_ENVS[key], episodes, seed + EVAL_SEED_OFFSET,
+                        video_path=video_path)

@@ -118,7 +118,7 @@ class Trainer:
         self.replay = ReplayBuffer(capacity, (3, *obs_shape[1:]), self.action_dim,
                                    cfg.env.frame_stack, seed=t.seed)
         self.checkpoints = CheckpointDir(self.run_dir / "checkpoints", t.keep_checkpoints)
-        self.evaluator = Evaluator(cfg.env, t.eval_suites, t.seed)
+        self.evaluator = Evaluator(cfg.env, t.eval_suites, t.seed, t.eval_workers)
         self.step, self.episode, self.updates = 0, 0, 0
         self.next_eval = 0
         self.elapsed_before = 0.0

@@ -157,3 +157,48 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert "not an alda checkpoint" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "env.task=walker-fly"]) == 2
     assert "unknown task" in capsys.readouterr().err
+
+
+def test_resume_falls_back_past_a_corrupted_checkpoint(tmp_path, capsys):
+    run = tmp_path / "run"
+    cfg = tiny("train.steps=80", "train.checkpoint_every=40", "train.eval_episodes=0")
+    Trainer(cfg, run, quiet=True).run()
+    newest = sorted((run / "checkpoints").glob("step_*.pt"))[-1]
+    data = bytearray(newest.read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    newest.write_bytes(bytes(data))
+    assert main(["train", "--resume", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "skipping" in out and "corrupted" in out
+    assert "resumed from" in out and "step_000000040.pt" in out
+    assert load_checkpoint(sorted((run / "checkpoints").glob("step_*.pt"))[-1])["step"] == 80
+
+
+def test_refuses_to_start_without_disk_for_replay_and_checkpoints(tmp_path, monkeypatch):
+    import shutil
+
+    real = shutil.disk_usage
+    monkeypatch.setattr(shutil, "disk_usage",
+                        lambda p: real(p)._replace(free=10_000_000))  # 10 MB free
+    with pytest.raises(AldaError, match=r"not enough disk .* planned .* GB .* free 0\.01 GB"):
+        Trainer(tiny("train.steps=100000", "train.buffer_capacity=100000"), tmp_path / "r",
+                quiet=True)
+
+
+def test_evaluation_in_worker_processes_matches_in_process():
+    from alda.agents import make
+    from alda.evaluate import Evaluator
+
+    cfg = tiny()
+    torch.manual_seed(0)
+    agent = make("alda", (9, 32, 32), 1, cfg.agent)
+    local = Evaluator(cfg.env, ["train", "color_hard"], seed=3)
+    pooled = Evaluator(cfg.env, ["train", "color_hard"], seed=3, workers=2)
+    try:
+        a = local.evaluate(agent, episodes=2)
+        b = pooled.evaluate(agent, episodes=2)
+    finally:
+        local.close()
+        pooled.close()
+    assert [r.suite for r in b] == ["train", "color_hard"]
+    assert [r.returns for r in a] == [r.returns for r in b]
