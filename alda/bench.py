@@ -17,8 +17,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from alda.agents import make
+from alda.envs.bench import cpu_model
 from alda.replay import ReplayBuffer
-from alda.train import cpu_model
 
 OBS = (9, 64, 64)
 

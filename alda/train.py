@@ -9,7 +9,6 @@ resumed run replays exactly the episodes the uninterrupted run would have seen.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import platform
@@ -29,6 +28,7 @@ from alda import __version__
 from alda.agents import agent_class
 from alda.checkpoint import CheckpointDir
 from alda.config import Config, build_dataclass, to_dict
+from alda.envs.bench import cpu_model
 from alda.errors import AldaError
 from alda.evaluate import EVAL_SEED_OFFSET, Evaluator, SuiteResult, make_suite_env
 from alda.logger import CSVLog, Progress, TensorBoard, format_duration
@@ -61,16 +61,6 @@ def versions() -> dict[str, str]:
         except ImportError:
             out[mod] = "missing"
     return out
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def prepare_run_dir(run_dir: Path, force: bool) -> None:
@@ -257,7 +247,6 @@ class Trainer:
 
     # -------------------------------------------------------------------- loop
     def run(self) -> dict[str, Any]:
-        t = self.cfg.train
         self.t_start = time.time()
         old_handlers = {s: signal.signal(s, self._on_signal)
                         for s in (signal.SIGTERM, signal.SIGINT)}
@@ -267,8 +256,7 @@ class Trainer:
             for s, h in old_handlers.items():
                 signal.signal(s, h)
             self.tb.close()
-            if t.steps:
-                self.evaluator.close()
+            self.evaluator.close()
 
     def _loop(self) -> dict[str, Any]:
         t = self.cfg.train
@@ -412,5 +400,4 @@ def summary_table(summary: dict[str, Any]) -> str:
 
 def config_from_run(run_dir: Path) -> Config:
     data = yaml.safe_load((run_dir / "config.yaml").read_text())
-    cfg = build_dataclass(Config, data)
-    return dataclasses.replace(cfg)
+    return build_dataclass(Config, data)
