@@ -55,21 +55,13 @@ def _train(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     import torch
 
-    from alda.agents import agent_class
-    from alda.checkpoint import load_checkpoint
-    from alda.config import Config, build_dataclass
     from alda.evaluate import make_suite_env, run_episodes
 
-    state = load_checkpoint(args.checkpoint)
-    cfg = build_dataclass(Config, state["config"])
+    agent, cfg, state = _load_agent(args.checkpoint)
     if args.colors:
         cfg.env.colors = args.colors
     if args.videos:
         cfg.env.videos = args.videos
-    cls = agent_class(state["agent_name"])
-    agent = cls(tuple(state["obs_shape"]), state["action_dim"],
-                build_dataclass(cls.config_class, cfg.agent, prefix="agent"))
-    agent.load_train_state(state["agent"])
     device = "cuda" if torch.cuda.is_available() else "cpu"
     agent.to(device)
     env = make_suite_env(cfg.env, args.suite, args.seed)
@@ -79,6 +71,40 @@ def _eval(args: argparse.Namespace) -> int:
     print(f"{cfg.env.task} / {args.suite}: return {np.mean(returns):.1f} +- {np.std(returns):.1f}"
           f" over {len(returns)} episodes (checkpoint step {state['step']})")
     print("returns: " + ", ".join(f"{r:.1f}" for r in returns))
+    return 0
+
+
+def _load_agent(path: str):
+    from alda.agents import agent_class
+    from alda.checkpoint import load_checkpoint
+    from alda.config import Config, build_dataclass
+
+    state = load_checkpoint(path)
+    cfg = build_dataclass(Config, state["config"])
+    cls = agent_class(state["agent_name"])
+    agent = cls(tuple(state["obs_shape"]), state["action_dim"],
+                build_dataclass(cls.config_class, cfg.agent, prefix="agent"))
+    agent.load_train_state(state["agent"])
+    return agent, cfg, state
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    import json
+
+    from alda.analysis import analyze
+    from alda.evaluate import make_suite_env
+
+    agent, cfg, state = _load_agent(args.checkpoint)
+    if args.colors:
+        cfg.env.colors = args.colors
+    if args.videos:
+        cfg.env.videos = args.videos
+    env = make_suite_env(cfg.env, args.suite, args.seed)
+    summary = analyze(agent.eval(), env, args.out, frames=args.frames, seed=args.seed)
+    for key, value in summary.items():
+        print(f"{key}: {json.dumps(value)}")
+    print(f"wrote reconstructions.png, traversals.png, codebook_usage.png/.csv, "
+          f"state_correlation.png/.csv to {args.out}")
     return 0
 
 
@@ -114,6 +140,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--videos", help="mp4 folder or DAVIS tree for the video suites")
     p.add_argument("--video", help="save the first episode as this mp4")
     p.set_defaults(func=_eval)
+
+    p = sub.add_parser("analyze", help="reconstructions, codebook usage, traversals and "
+                       "latent-state correlation of a checkpoint")
+    p.add_argument("checkpoint")
+    p.add_argument("--suite", default="train")
+    p.add_argument("--frames", type=int, default=500)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--colors")
+    p.add_argument("--videos")
+    p.add_argument("--out", default="analysis")
+    p.set_defaults(func=_analyze)
 
     p = sub.add_parser("bench", help="update and environment speed benchmark")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
