@@ -33,12 +33,12 @@ def _train(args: argparse.Namespace) -> int:
             print(f"agent.{f.name} = {f.default!r}")
         return 0
     if args.resume:
-        if args.overrides or args.config:
-            raise AldaError("--resume takes the run's own config; drop --config and overrides")
+        if args.config:
+            raise AldaError("--resume takes the run's own config; drop --config")
         run_dir = Path(args.resume)
         if not run_dir.is_dir():
             raise AldaError(f"cannot resume: run directory {run_dir} does not exist")
-        cfg = config_from_run(run_dir)
+        cfg = config_from_run(run_dir, args.overrides)
         trainer = Trainer(cfg, run_dir, resume=True)
     else:
         cfg = make_config(args.config or "cpu", args.overrides)

@@ -179,7 +179,7 @@ def load_preset(name_or_path: str) -> dict[str, Any]:
     return data
 
 
-def _set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
+def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
     parts = dotted.split(".")
     node = data
     for p in parts[:-1]:
@@ -236,7 +236,7 @@ def make_config(preset: str | None = "cpu", overrides: list[str] | None = None) 
             name = item.split("=", 1)[1]
     agent_keys = [f.name for f in dataclasses.fields(agent_class(str(name)).config_class)]
     for key, value in parse_overrides(overrides or [], agent_keys):
-        _set_dotted(data, key, value)
+        set_dotted(data, key, value)
     cfg = build_dataclass(Config, data)
     agent_cls = agent_class(cfg.agent_name)
     agent_cfg = build_dataclass(agent_cls.config_class, cfg.agent, prefix="agent")

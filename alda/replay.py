@@ -140,10 +140,16 @@ class ReplayBuffer:
     def load(self, directory: str | Path) -> None:
         directory = Path(directory)
         meta = json.loads((directory / "meta.json").read_text())
-        if (meta["capacity"], meta["frame_stack"], tuple(meta["frame_shape"]),
-                meta["action_dim"]) != (self.capacity, self.frame_stack, self.frame_shape,
-                                        self.action_dim):
-            raise ValueError(f"replay buffer in {directory} has a different shape: {meta}")
+        same_layout = (meta["frame_stack"], tuple(meta["frame_shape"]), meta["action_dim"]) == (
+            self.frame_stack, self.frame_shape, self.action_dim)
+        # A different capacity is fine while nothing has wrapped around: positions are then
+        # the same slots in both (this lets an extended run keep its buffer).
+        fits = meta["capacity"] == self.capacity or meta["total"] <= min(meta["capacity"],
+                                                                         self.capacity)
+        if not (same_layout and fits):
+            raise ValueError(f"replay buffer in {directory} does not fit this one "
+                             f"(capacity {self.capacity}, frame_stack {self.frame_stack}, "
+                             f"frame {self.frame_shape}, action_dim {self.action_dim}): {meta}")
         for name in self._ARRAYS:
             data = np.load(directory / f"{name}.npy")
             getattr(self, name)[: len(data)] = data

@@ -27,7 +27,7 @@ import yaml
 from alda import __version__
 from alda.agents import agent_class
 from alda.checkpoint import CheckpointDir
-from alda.config import Config, build_dataclass, to_dict
+from alda.config import Config, build_dataclass, to_dict, validate
 from alda.envs.bench import cpu_model
 from alda.errors import AldaError
 from alda.evaluate import EVAL_SEED_OFFSET, Evaluator, SuiteResult, make_suite_env
@@ -398,6 +398,31 @@ def summary_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def config_from_run(run_dir: Path) -> Config:
+# Keys that may change when a run is resumed: they extend or re-schedule the run without
+# changing what has been computed so far.
+RESUME_OVERRIDABLE = ("train.steps", "train.eval_every", "train.eval_episodes",
+                      "train.eval_workers", "train.eval_video", "train.checkpoint_every",
+                      "train.keep_checkpoints", "train.log_every", "train.device",
+                      "train.threads")
+
+
+def config_from_run(run_dir: Path, overrides: list[str] | None = None) -> Config:
+    """The run's own config, with `overrides` restricted to RESUME_OVERRIDABLE (e.g.
+    `train.steps=20000` to extend a finished run); the new config is saved."""
+    from alda.config import parse_overrides, set_dotted
+
     data = yaml.safe_load((run_dir / "config.yaml").read_text())
-    return build_dataclass(Config, data)
+    if overrides:
+        for key, value in parse_overrides(overrides, []):
+            if key not in RESUME_OVERRIDABLE:
+                raise AldaError(f"{key} cannot change on --resume (it would change the run "
+                                f"so far); allowed: {', '.join(RESUME_OVERRIDABLE)}")
+            set_dotted(data, key, value)
+    cfg = build_dataclass(Config, data)
+    if overrides:
+        validate(cfg)
+        old = run_dir / "config.yaml"
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        old.rename(run_dir / f"config.before-resume-{stamp}.yaml")
+        old.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    return cfg

@@ -202,3 +202,16 @@ def test_evaluation_in_worker_processes_matches_in_process():
         pooled.close()
     assert [r.suite for r in b] == ["train", "color_hard"]
     assert [r.returns for r in a] == [r.returns for r in b]
+
+
+def test_a_finished_run_can_be_extended_on_resume(tmp_path, capsys):
+    run = tmp_path / "run"
+    Trainer(tiny("train.steps=40", "train.checkpoint_every=40", "train.eval_episodes=0"),
+            run, quiet=True).run()
+    assert main(["train", "--resume", str(run), "train.batch_size=4"]) == 2
+    assert "cannot change on --resume" in capsys.readouterr().err
+    assert main(["train", "--resume", str(run), "train.steps=80"]) == 0
+    assert load_checkpoint(sorted((run / "checkpoints").glob("step_*.pt"))[-1])["step"] == 80
+    assert "steps: 80" in (run / "config.yaml").read_text()
+    assert list(run.glob("config.before-resume-*.yaml"))  # the old config is kept
+    assert [int(r["step"]) for r in rows(run / "train.csv")] == [20, 40, 60, 80]
