@@ -84,8 +84,16 @@ def test_save_and_load_roundtrip(tmp_path):
     other.load(tmp_path / "b")
     a, b = buf.sample(16), other.sample(16)  # same sampler state -> same batch
     assert np.array_equal(a.obs.numpy(), b.obs.numpy())
-    with pytest.raises(ValueError):
-        ReplayBuffer(40, (3, 4, 4), 2).load(tmp_path / "b")
+    # A larger buffer takes it while nothing has wrapped (an extended run), and samples
+    # the same transitions.
+    bigger = ReplayBuffer(80, (3, 4, 4), 2, seed=99)
+    bigger.load(tmp_path / "b")
+    other.load(tmp_path / "b")
+    assert np.array_equal(bigger.sample(16).obs.numpy(), other.sample(16).obs.numpy())
+    with pytest.raises(ValueError, match="does not fit"):
+        ReplayBuffer(10, (3, 4, 4), 2).load(tmp_path / "b")  # 16 frames into 10 slots
+    with pytest.raises(ValueError, match="does not fit"):
+        ReplayBuffer(50, (3, 4, 4), 3).load(tmp_path / "b")  # another action size
 
 
 def test_add_before_first_is_an_error():
