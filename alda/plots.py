@@ -27,10 +27,16 @@ def plot_curves(run_dir: str | Path, out: str | Path | None = None, title: str =
     evals, train = _read(run_dir / "eval.csv"), _read(run_dir / "train.csv")
     fig, axes = plt.subplots(1, 4, figsize=(18, 4))
     by_suite: dict[str, list[tuple[float, float, float]]] = defaultdict(list)
+    random_policy: dict[str, float] = {}
     for r in evals:
+        if r.get("policy", "agent") == "random":
+            random_policy[r["suite"]] = float(r["return_mean"])
+            continue
         by_suite[r["suite"]].append((float(r["step"]), float(r["return_mean"]),
                                      float(r["return_std"])))
     ax = axes[0]
+    for value in random_policy.values():
+        ax.axhline(value, color="grey", linestyle="--", label="random policy")
     for suite, pts in by_suite.items():
         pts.sort()
         x, m, s = zip(*pts)

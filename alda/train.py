@@ -227,9 +227,12 @@ class Trainer:
     def evaluate(self, random_policy: bool = False) -> list[SuiteResult]:
         t = self.cfg.train
         if random_policy:
-            results = [SuiteResult(s, _random_returns(self.evaluator.env(s), t.eval_episodes,
-                                                      t.seed + EVAL_SEED_OFFSET, t.seed))
-                       for s in t.eval_suites]
+            # A random policy does not look at the pixels: with the same episode seeds its
+            # returns are the same on every suite, so it is run once, on the first.
+            first = t.eval_suites[0]
+            results = [SuiteResult(first, _random_returns(self.evaluator.env(first),
+                                                          t.eval_episodes,
+                                                          t.seed + EVAL_SEED_OFFSET, t.seed))]
         else:
             video_dir = self.run_dir / "videos" if t.eval_video else None
             results = self.evaluator.evaluate(self.agent, t.eval_episodes, video_dir,
