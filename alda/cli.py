@@ -57,11 +57,7 @@ def _eval(args: argparse.Namespace) -> int:
 
     from alda.evaluate import make_suite_env, run_episodes
 
-    agent, cfg, state = _load_agent(args.checkpoint)
-    if args.colors:
-        cfg.env.colors = args.colors
-    if args.videos:
-        cfg.env.videos = args.videos
+    agent, cfg, state = _load_agent(args)
     device = "cuda" if torch.cuda.is_available() else "cpu"
     agent.to(device)
     env = make_suite_env(cfg.env, args.suite, args.seed)
@@ -74,17 +70,27 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_agent(path: str):
+def _load_agent(args: argparse.Namespace):
+    """The agent, config and raw state of `args.checkpoint`, with the dataset paths given
+    on the command line (`--colors`, `--videos`) replacing the run's."""
     from alda.agents import agent_class
     from alda.checkpoint import load_checkpoint
     from alda.config import Config, build_dataclass
 
-    state = load_checkpoint(path)
+    state = load_checkpoint(args.checkpoint)
     cfg = build_dataclass(Config, state["config"])
     cls = agent_class(state["agent_name"])
     agent = cls(tuple(state["obs_shape"]), state["action_dim"],
                 build_dataclass(cls.config_class, cfg.agent, prefix="agent"))
-    agent.load_train_state(state["agent"])
+    try:
+        agent.load_train_state(state["agent"])
+    except (KeyError, RuntimeError) as exc:
+        raise AldaError(f"{args.checkpoint} does not fit a {state['agent_name']} agent: "
+                        f"{str(exc).splitlines()[0][:200]}") from None
+    if args.colors:
+        cfg.env.colors = args.colors
+    if args.videos:
+        cfg.env.videos = args.videos
     return agent, cfg, state
 
 
@@ -94,11 +100,7 @@ def _analyze(args: argparse.Namespace) -> int:
     from alda.analysis import analyze
     from alda.evaluate import make_suite_env
 
-    agent, cfg, state = _load_agent(args.checkpoint)
-    if args.colors:
-        cfg.env.colors = args.colors
-    if args.videos:
-        cfg.env.videos = args.videos
+    agent, cfg, _ = _load_agent(args)
     env = make_suite_env(cfg.env, args.suite, args.seed)
     summary = analyze(agent.eval(), env, args.out, frames=args.frames, seed=args.seed)
     for key, value in summary.items():
