@@ -99,7 +99,7 @@ def analyze(agent: SACALDA, env: Any, out: str | Path, frames: int = 500,
     corr = (zc.T @ sc) / denom
     np.savetxt(out / "state_correlation.csv", corr, delimiter=",", fmt="%.4f")
     fig, ax = plt.subplots(figsize=(8, 5))
-    im = ax.imshow(np.abs(corr), cmap="magma", vmin=0, vmax=1)
+    im = ax.imshow(np.abs(corr), cmap="magma", vmin=0, vmax=1, aspect="auto")
     ax.set(xlabel="proprioceptive state variable", ylabel="latent",
            title="|correlation| latent vs state")
     fig.colorbar(im)

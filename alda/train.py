@@ -55,11 +55,13 @@ def episode_seed(seed: int, episode: int) -> int:
 def versions() -> dict[str, str]:
     out = {"alda": __version__, "python": platform.python_version(), "torch": torch.__version__,
            "numpy": np.__version__}
-    for mod in ("mujoco", "dm_control", "gymnasium"):
+    from importlib import metadata
+
+    for dist in ("mujoco", "dm_control", "gymnasium", "av"):
         try:
-            out[mod] = getattr(__import__(mod), "__version__", "?")
-        except ImportError:
-            out[mod] = "missing"
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "missing"
     return out
 
 
@@ -385,6 +387,11 @@ def summarize(run_dir: Path) -> dict[str, Any]:
         if r["policy"] == "agent":
             s["final"], s["final_step"] = mean, step
             s["best"] = max(s.get("best", -math.inf), mean)
+    # The random policy is blind to the suite (evaluated once): its return holds for all.
+    blind = next((s["random"] for s in suites.values() if "random" in s), None)
+    if blind is not None:
+        for s in suites.values():
+            s.setdefault("random", blind)
     return {"suites": suites}
 
 
