@@ -256,3 +256,19 @@ def test_bf16_autocast_matches_fp32_losses():
     # bfloat16 keeps ~3 significant digits: the losses agree to a few percent.
     for k in ("critic_loss", "bce", "actor_loss"):
         assert m16[k] == pytest.approx(m32[k], rel=0.05, abs=0.02), k
+
+
+def test_channels_last_matches_fp32_losses():
+    torch.manual_seed(0)
+    ref = make("alda", OBS, 2)
+    cl = make("alda", OBS, 2, {"channels_last": True})
+    cl.load_state_dict(ref.state_dict())
+    assert cl.encoder.convs[0].weight.is_contiguous(memory_format=torch.channels_last)
+    batch = random_batch(b=8)
+    torch.manual_seed(3)
+    m_ref = ref.update(copy.deepcopy(batch), 0)
+    torch.manual_seed(3)
+    m_cl = cl.update(copy.deepcopy(batch), 0)
+    # Only the memory layout differs: the same numbers up to float summation order.
+    for k in m_ref:
+        assert m_cl[k] == pytest.approx(m_ref[k], rel=1e-4, abs=1e-5), k

@@ -139,6 +139,9 @@ class SACALDA(Agent):
         for m in (self.encoder, self.decoder, self.actor_projection, self.critic_projection,
                   self.actor, self.critic):
             m.apply(weight_init)
+        if c.channels_last:  # conv weights in NHWC too, so oneDNN/cuDNN need no reorders
+            self.encoder.to(memory_format=torch.channels_last)
+            self.decoder.to(memory_format=torch.channels_last)
 
         # Targets: the critic's Qs (tau 0.01) and the critic's whole encoder path
         # (encoder, latent model, history encoder, critic projection; tau 0.05).
