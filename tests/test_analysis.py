@@ -29,3 +29,17 @@ def test_analysis_outputs(tmp_path):
     corr = np.loadtxt(tmp_path / "state_correlation.csv", delimiter=",")
     assert corr.shape == (12, data["states"].shape[1]) and np.all(np.abs(corr) <= 1 + 1e-6)
     assert summary["frames"] == 30 and summary["psnr_db"] > 0
+
+
+def test_evaluation_video_is_a_decodable_mp4(tmp_path):
+    import av
+
+    from alda.evaluate import write_video
+
+    frames = [np.full((3, 16, 16), 20 * i, dtype=np.uint8) for i in range(6)]
+    write_video(tmp_path / "ep.mp4", frames, scale=4)
+    with av.open(str(tmp_path / "ep.mp4")) as c:
+        decoded = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+    assert len(decoded) == 6 and decoded[0].shape == (64, 64, 3)
+    # Brightness follows the frames (lossy codec: approximately).
+    assert abs(float(decoded[5].mean()) - 100) < 8 and float(decoded[0].mean()) < 8
