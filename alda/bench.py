@@ -76,8 +76,8 @@ def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 2048) -> fl
     return 2 * n**3 * reps / (time.perf_counter() - t0) / 1e9
 
 
-def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
-              action_dim_agent: bool = True) -> dict[str, Any]:
+def env_speed(task: str, suites: list[str], steps: int, device: torch.device
+              ) -> dict[str, Any]:
     """Data collection (sampled actions) on train and evaluation (mean action) per suite:
     agent steps/s including the agent's forward pass; episodes/s from the episode length."""
     from alda.envs import make_env
