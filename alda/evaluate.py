@@ -41,16 +41,17 @@ def make_suite_env(env_cfg: EnvConfig, suite: str, seed: int):
 
 
 def run_episodes(agent: Agent, env: Any, episodes: int, seed: int, sample: bool = False,
-                 video_path: str | Path | None = None) -> list[float]:
-    """Returns of `episodes` episodes; episode i starts from reset(seed=seed + i), so every
-    evaluation sees the same episodes. The first episode is saved as mp4 if asked."""
+                 video_path: str | Path | None = None, first: int = 0) -> list[float]:
+    """Returns of episodes first .. first + episodes - 1; episode i starts from
+    reset(seed=seed + i), so every evaluation sees the same episodes however they are split
+    across workers. The first of them is saved as mp4 if asked."""
     returns = []
     was_training = agent.training
     agent.train(False)
     try:
-        for i in range(episodes):
+        for i in range(first, first + episodes):
             obs, _ = env.reset(seed=seed + i)
-            frames = [obs[-3:]] if (video_path and i == 0) else None
+            frames = [obs[-3:]] if (video_path and i == first) else None
             total, done = 0.0, False
             while not done:
                 action = agent.act(obs, sample=sample)
@@ -89,9 +90,11 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 30,
 class Evaluator:
     """Keeps one environment per suite, built once, and evaluates the agent on each.
 
-    With `workers` > 0 the suites run in that many worker processes (spawned, one torch
+    With `workers` > 0 the episodes run in that many worker processes (spawned, one torch
     thread each, environments cached per worker), each with a copy of the agent's
-    weights; the returns are identical to in-process evaluation.
+    weights. Each suite's episodes are split into `workers` contiguous chunks, so the
+    load balances even when there are fewer suites than workers; episode i always starts
+    from the same reset seed, so the returns are identical to in-process evaluation.
     """
 
     def __init__(self, env_cfg: EnvConfig, suites: list[str], seed: int, workers: int = 0):
@@ -125,11 +128,13 @@ class Evaluator:
         weights = {k: v.detach().cpu() for k, v in agent.state_dict().items()}
         spec = (type(agent).name, agent.obs_shape, agent.action_dim,
                 dataclasses.asdict(agent.config), weights)
-        futures = [self.pool.submit(_worker_episodes, spec, dataclasses.asdict(self.env_cfg),
-                                    suite, episodes, self.seed,
-                                    str(video_dir / f"{tag}{suite}.mp4") if video_dir else None)
-                   for suite in self.suites]
-        return [SuiteResult(s, f.result()) for s, f in zip(self.suites, futures)]
+        env_cfg = dataclasses.asdict(self.env_cfg)
+        chunks = episode_chunks(episodes, self.workers)
+        futures = {suite: [self.pool.submit(
+            _worker_episodes, spec, env_cfg, suite, n, self.seed, start,
+            str(video_dir / f"{tag}{suite}.mp4") if (video_dir and start == 0) else None)
+            for start, n in chunks] for suite in self.suites}
+        return [SuiteResult(s, [r for f in fs for r in f.result()]) for s, fs in futures.items()]
 
     def close(self) -> None:
         for env in self.envs.values():
@@ -143,9 +148,18 @@ class Evaluator:
 _WORKER_ENVS: dict[str, Any] = {}
 
 
+def episode_chunks(episodes: int, parts: int) -> list[tuple[int, int]]:
+    """Split episodes 0..episodes-1 into at most `parts` contiguous (start, count) chunks."""
+    parts = max(1, min(parts, episodes))
+    sizes = [episodes // parts + (i < episodes % parts) for i in range(parts)]
+    starts = [sum(sizes[:i]) for i in range(parts)]
+    return list(zip(starts, sizes))
+
+
 def _worker_episodes(spec: tuple, env_cfg: dict[str, Any], suite: str, episodes: int,
-                     seed: int, video_path: str | None) -> list[float]:
-    """Runs in a worker process: rebuild the agent from its weights, evaluate one suite."""
+                     seed: int, first: int, video_path: str | None) -> list[float]:
+    """Runs in a worker process: rebuild the agent from its weights and run episodes
+    first .. first + episodes - 1 of one suite."""
     import torch
 
     from alda.agents import agent_class
@@ -161,4 +175,4 @@ def _worker_episodes(spec: tuple, env_cfg: dict[str, Any], suite: str, episodes:
     if key not in _WORKER_ENVS:
         _WORKER_ENVS[key] = make_suite_env(cfg, suite, seed + EVAL_SEED_OFFSET)
     return run_episodes(agent, _WORKER_ENVS[key], episodes, seed + EVAL_SEED_OFFSET,
-                        video_path=video_path)
+                        video_path=video_path, first=first)

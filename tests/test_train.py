@@ -195,13 +195,25 @@ def test_evaluation_in_worker_processes_matches_in_process():
     local = Evaluator(cfg.env, ["train", "color_hard"], seed=3)
     pooled = Evaluator(cfg.env, ["train", "color_hard"], seed=3, workers=2)
     try:
-        a = local.evaluate(agent, episodes=2)
-        b = pooled.evaluate(agent, episodes=2)
+        # 3 episodes on 2 workers: each suite is split into chunks (0-1, 2), and the
+        # returns come back in episode order, equal to the in-process ones.
+        a = local.evaluate(agent, episodes=3)
+        b = pooled.evaluate(agent, episodes=3)
     finally:
         local.close()
         pooled.close()
     assert [r.suite for r in b] == ["train", "color_hard"]
     assert [r.returns for r in a] == [r.returns for r in b]
+    assert len(set(a[0].returns)) == 3  # different reset seeds, so order is checked
+
+
+def test_episode_chunks_cover_every_episode_once():
+    from alda.evaluate import episode_chunks
+
+    assert episode_chunks(10, 2) == [(0, 5), (5, 5)]
+    assert episode_chunks(10, 3) == [(0, 4), (4, 3), (7, 3)]
+    assert episode_chunks(2, 4) == [(0, 1), (1, 1)]
+    assert episode_chunks(5, 0) == [(0, 5)]
 
 
 def test_a_finished_run_can_be_extended_on_resume(tmp_path, capsys):
