@@ -39,27 +39,35 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
-def time_updates(agent_cfg: dict[str, Any], batch_size: int, action_dim: int, repeats: int,
-                 device: torch.device, buf: ReplayBuffer) -> tuple[float, float]:
-    """(median ms per update over `repeats` pairs of steps, GFLOP per update)."""
-    torch.manual_seed(0)
-    agent = make("alda", OBS, action_dim, agent_cfg).to(device)
+def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_dim: int,
+                 repeats: int, device: torch.device, buf: ReplayBuffer
+                 ) -> dict[str, tuple[float, float]]:
+    """{variant: (median ms per update, GFLOP per update)}.
+
+    The variants are timed interleaved, one pair of updates (one with the actor step, one
+    without) each per round, so a slow spell of a shared machine hits them all alike and
+    the ratios between them stay meaningful."""
     batches = [buf.sample(batch_size) for _ in range(4)]
-    for s in range(2):  # warm-up (allocator, oneDNN kernels)
-        agent.update(batches[s], s)
-    with FlopCounterMode(display=False) as counter:
-        agent.update(batches[0], 0)
-        agent.update(batches[1], 1)
-    flops = counter.get_total_flops() / 2
-    times = []
+    agents, flops = {}, {}
+    for name, cfg in variants.items():
+        torch.manual_seed(0)
+        agent = make("alda", OBS, action_dim, cfg).to(device)
+        for s in range(2):  # warm-up (allocator, oneDNN kernels, compilation)
+            agent.update(batches[s], s)
+        with FlopCounterMode(display=False) as counter:
+            agent.update(batches[0], 0)
+            agent.update(batches[1], 1)
+        agents[name], flops[name] = agent, counter.get_total_flops() / 2
+    times: dict[str, list[float]] = {name: [] for name in variants}
     for r in range(repeats):
-        _sync(device)
-        t0 = time.perf_counter()
-        agent.update(batches[r % 4], 2 * r)  # actor step (even) ...
-        agent.update(batches[(r + 1) % 4], 2 * r + 1)  # ... and one without
-        _sync(device)
-        times.append((time.perf_counter() - t0) / 2)
-    return 1000 * float(np.median(times)), flops / 1e9
+        for name, agent in agents.items():
+            _sync(device)
+            t0 = time.perf_counter()
+            agent.update(batches[r % 4], 2 * r)
+            agent.update(batches[(r + 1) % 4], 2 * r + 1)
+            _sync(device)
+            times[name].append((time.perf_counter() - t0) / 2)
+    return {name: (1000 * float(np.median(times[name])), flops[name] / 1e9) for name in variants}
 
 
 def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 2048) -> float:
@@ -101,7 +109,7 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device
     return out
 
 
-def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 5, quick: bool = False,
+def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: bool = False,
         env_steps: int = 200, task: str = "walker-walk") -> dict[str, Any]:
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     buf = _filled_replay(action_dim)
@@ -112,8 +120,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 5, quick: boo
         "bf16": {"precision": "bf16"},
         "fp32_straightforward": {"reuse_encoder_pass": False},
     }
-    for name, cfg in variants.items():
-        ms, gflop = time_updates(cfg, batch_size, action_dim, repeats, device, buf)
+    for name, (ms, gflop) in time_updates(variants, batch_size, action_dim, repeats, device,
+                                          buf).items():
         results["update_ms"][name] = ms
         results["gflop_per_update"][name] = gflop
         results["gflops_achieved"][name] = gflop / (ms / 1000)

@@ -3,6 +3,7 @@
   alda train [--config NAME|FILE] [--out DIR] [--force] [key=value ...]
   alda train --resume DIR
   alda eval CHECKPOINT [--suite SUITE] [--episodes N]
+  alda compare RUN_DIR RUN_DIR [--labels a,b] [--level 800] [--out compare.png]
   alda bench [--json]
   alda envs show TASK --suites train,color_hard --out grid.png
 """
@@ -110,6 +111,30 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from alda.plots import eval_points, plot_comparison, time_to_level
+
+    labels = args.labels.split(",") if args.labels else [Path(r).name for r in args.runs]
+    if len(labels) != len(args.runs):
+        raise AldaError(f"--labels has {len(labels)} names for {len(args.runs)} runs")
+    runs = {}
+    for label, run in zip(labels, args.runs):
+        if not (Path(run) / "eval.csv").is_file():
+            raise AldaError(f"{run} is not a run directory (no eval.csv)")
+        runs[label] = run
+    print(f"| run | evaluations on {args.suite} | best return | first >= {args.level:g} |")
+    print("|---|---|---|---|")
+    for label, run in runs.items():
+        pts = eval_points(run, args.suite)
+        hit = time_to_level(pts, args.level)
+        best = max((p[2] for p in pts), default=float("nan"))
+        reached = f"step {hit[0]}, {hit[1] / 60:.1f} min" if hit else "not reached"
+        print(f"| {label} | {len(pts)} | {best:.1f} | {reached} |")
+    out = plot_comparison(runs, args.out, args.suite)
+    print(f"wrote {out}")
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from alda.bench import main as bench_main
 
@@ -154,12 +179,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="analysis")
     p.set_defaults(func=_analyze)
 
+    p = sub.add_parser("compare", help="evaluation curves of several runs against steps and "
+                       "wall-clock, and when each first reaches a return")
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR")
+    p.add_argument("--labels", help="comma-separated names, one per run (default: dir names)")
+    p.add_argument("--suite", default="train")
+    p.add_argument("--level", type=float, default=800.0, help="return to time (default 800)")
+    p.add_argument("--out", default="compare.png")
+    p.set_defaults(func=_compare)
+
     p = sub.add_parser("bench", help="update and environment speed benchmark")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--action-dim", type=int, default=6)
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--repeats", type=int, default=7)
     p.set_defaults(func=_bench)
 
     from alda.envs.cli import add_envs_parser

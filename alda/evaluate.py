@@ -40,8 +40,25 @@ def make_suite_env(env_cfg: EnvConfig, suite: str, seed: int):
                     colors=env_cfg.colors, videos=env_cfg.videos, intensity=env_cfg.intensity)
 
 
-def run_episodes(agent: Agent, env: Any, episodes: int, seed: int, sample: bool = False,
-                 video_path: str | Path | None = None, first: int = 0) -> list[float]:
+class RandomPolicy:
+    """Uniform random actions in [-1, 1], the baseline every learning curve is read
+    against. It has the part of the Agent interface that `run_episodes` uses."""
+
+    training = False
+
+    def __init__(self, action_shape: tuple[int, ...], seed: int):
+        self.action_shape, self.rng = action_shape, np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray, sample: bool) -> np.ndarray:
+        return self.rng.uniform(-1, 1, self.action_shape).astype(np.float32)
+
+    def train(self, mode: bool = True) -> RandomPolicy:
+        return self
+
+
+def run_episodes(agent: Agent | RandomPolicy, env: Any, episodes: int, seed: int,
+                 sample: bool = False, video_path: str | Path | None = None,
+                 first: int = 0) -> list[float]:
     """Returns of episodes first .. first + episodes - 1; episode i starts from
     reset(seed=seed + i), so every evaluation sees the same episodes however they are split
     across workers. The first of them is saved as mp4 if asked."""

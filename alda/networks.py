@@ -56,6 +56,25 @@ def unfold_latents(z: torch.Tensor, frame_stack: int) -> torch.Tensor:
 # ----------------------------------------------------------------- encoder/decoder
 
 
+class GroupNorm(nn.GroupNorm):
+    """nn.GroupNorm that stays in bfloat16 under autocast.
+
+    Autocast runs group_norm in float32, so every conv block of a bf16 stack would convert
+    its activations to fp32 and back (and run GELU in fp32): about a quarter of a bf16
+    update on CPU. Here a bf16 input is normalised in bf16 (the kernel accumulates its
+    statistics in fp32) with the affine parameters cast to bf16; fp32 inputs are
+    unchanged. Same parameters and state_dict as nn.GroupNorm.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dtype != torch.bfloat16:
+            return super().forward(x)
+        with torch.autocast(x.device.type, enabled=False):
+            return F.group_norm(x, self.num_groups, self.weight.to(x.dtype),
+                                self.bias.to(x.dtype), self.eps)
+
+
+
 class Encoder(nn.Module):
     """f_theta: one 3x64x64 image in [0, 1] -> `num_latents` continuous latents."""
 
@@ -64,7 +83,7 @@ class Encoder(nn.Module):
         widths = [channels, 32, 64, 128, 256]
         blocks: list[nn.Module] = []
         for c_in, c_out in zip(widths[:-1], widths[1:]):
-            blocks += [nn.Conv2d(c_in, c_out, 4, 2, 1), nn.GroupNorm(c_out, c_out), nn.GELU()]
+            blocks += [nn.Conv2d(c_in, c_out, 4, 2, 1), GroupNorm(c_out, c_out), nn.GELU()]
         self.convs = nn.Sequential(*blocks)
         side = image_size // 16
         self.mlp = nn.Sequential(
@@ -91,7 +110,7 @@ class Decoder(nn.Module):
         widths = [256, 128, 64, 32, 16]
         blocks: list[nn.Module] = []
         for c_in, c_out in zip(widths[:-1], widths[1:]):
-            blocks += [nn.ConvTranspose2d(c_in, c_out, 4, 2, 1), nn.GroupNorm(c_out, c_out),
+            blocks += [nn.ConvTranspose2d(c_in, c_out, 4, 2, 1), GroupNorm(c_out, c_out),
                        nn.GELU()]
         blocks.append(nn.ConvTranspose2d(16, channels, 3, 1, 1))
         self.deconvs = nn.Sequential(*blocks)

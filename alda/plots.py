@@ -67,3 +67,68 @@ def plot_curves(run_dir: str | Path, out: str | Path | None = None, title: str =
     fig.savefig(out, dpi=100)
     plt.close(fig)
     return out
+
+
+def eval_points(run_dir: str | Path, suite: str = "train") -> list[tuple[int, float, float]]:
+    """(agent step, wall-clock seconds, mean return) of the agent's evaluations on `suite`.
+
+    The wall-clock is the eval row's own `elapsed_s` when it has one, else interpolated
+    from train.csv's (step, elapsed_s) log (runs from before eval rows carried it); it
+    counts training time across resumes, not the time a run was stopped."""
+    import numpy as np
+
+    run_dir = Path(run_dir)
+    train = [(float(r["step"]), float(r["elapsed_s"])) for r in _read(run_dir / "train.csv")
+             if r.get("elapsed_s") not in (None, "")]
+    steps, secs = (list(t) for t in zip(*sorted(train))) if train else ([0.0], [0.0])
+    points = []
+    for r in _read(run_dir / "eval.csv"):
+        if r["suite"] != suite or r.get("policy", "agent") != "agent":
+            continue
+        step = int(float(r["step"]))
+        if r.get("elapsed_s") not in (None, ""):
+            elapsed = float(r["elapsed_s"])
+        else:
+            elapsed = float(np.interp(step, [0.0, *steps], [0.0, *secs]))
+        points.append((step, elapsed, float(r["return_mean"])))
+    return sorted(points)
+
+
+def time_to_level(points: list[tuple[int, float, float]], level: float
+                  ) -> tuple[int, float] | None:
+    """(step, seconds) of the first evaluation whose return reaches `level`, or None."""
+    for step, elapsed, ret in points:
+        if ret >= level:
+            return step, elapsed
+    return None
+
+
+def plot_comparison(runs: dict[str, str | Path], out: str | Path, suite: str = "train",
+                    title: str = "") -> Path:
+    """One suite's evaluation return for several runs, against agent steps and against
+    training wall-clock (minutes): how much sooner a faster configuration gets there."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for label, run_dir in runs.items():
+        pts = eval_points(run_dir, suite)
+        if not pts:
+            continue
+        steps, secs, rets = zip(*pts)
+        axes[0].plot(steps, rets, marker="o", label=label)
+        axes[1].plot([s / 60 for s in secs], rets, marker="o", label=label)
+    axes[0].set(title=f"evaluation return on {suite}", xlabel="agent step", ylabel="return")
+    axes[1].set(title=f"evaluation return on {suite}", xlabel="training wall-clock (min)",
+                ylabel="return")
+    for ax in axes:
+        ax.legend()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out

@@ -30,7 +30,14 @@ from alda.checkpoint import CheckpointDir
 from alda.config import Config, build_dataclass, to_dict, validate
 from alda.envs.bench import cpu_model
 from alda.errors import AldaError
-from alda.evaluate import EVAL_SEED_OFFSET, Evaluator, SuiteResult, make_suite_env
+from alda.evaluate import (
+    EVAL_SEED_OFFSET,
+    Evaluator,
+    RandomPolicy,
+    SuiteResult,
+    make_suite_env,
+    run_episodes,
+)
 from alda.logger import CSVLog, Progress, TensorBoard, format_duration
 from alda.plots import plot_curves
 from alda.replay import ReplayBuffer
@@ -232,9 +239,10 @@ class Trainer:
             # A random policy does not look at the pixels: with the same episode seeds its
             # returns are the same on every suite, so it is run once, on the first.
             first = t.eval_suites[0]
-            results = [SuiteResult(first, _random_returns(self.evaluator.env(first),
-                                                          t.eval_episodes,
-                                                          t.seed + EVAL_SEED_OFFSET, t.seed))]
+            env = self.evaluator.env(first)
+            policy = RandomPolicy(env.action_space.shape, seed=t.seed + 7)
+            results = [SuiteResult(first, run_episodes(policy, env, t.eval_episodes,
+                                                       t.seed + EVAL_SEED_OFFSET))]
         else:
             video_dir = self.run_dir / "videos" if t.eval_video else None
             results = self.evaluator.evaluate(self.agent, t.eval_episodes, video_dir,
@@ -243,7 +251,8 @@ class Trainer:
         for r in results:
             self.eval_log.write({"step": self.step, "suite": r.suite, "policy": policy,
                                  "return_mean": r.mean, "return_std": r.std,
-                                 "episodes": len(r.returns)})
+                                 "episodes": len(r.returns),
+                                 "elapsed_s": self.elapsed_before + time.time() - self.t_start})
             self.tb.scalars(f"eval_{policy}", {r.suite: r.mean}, self.step)
         if not self.quiet:
             shown = ", ".join(f"{r.suite} {r.mean:.1f}" for r in results)
@@ -357,21 +366,6 @@ class Trainer:
             print(f"run directory: {self.run_dir} (curves.png, train.csv, eval.csv, "
                   "checkpoints/)")
         return summary
-
-
-def _random_returns(env: Any, episodes: int, seed: int, action_seed: int) -> list[float]:
-    rng = np.random.default_rng(action_seed + 7)
-    out = []
-    for i in range(episodes):
-        env.reset(seed=seed + i)
-        total, done = 0.0, False
-        while not done:
-            a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
-            _, r, term, trunc, _ = env.step(a)
-            total += float(r)
-            done = term or trunc
-        out.append(total)
-    return out
 
 
 def summarize(run_dir: Path) -> dict[str, Any]:

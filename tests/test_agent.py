@@ -272,3 +272,25 @@ def test_channels_last_matches_fp32_losses():
     # Only the memory layout differs: the same numbers up to float summation order.
     for k in m_ref:
         assert m_cl[k] == pytest.approx(m_ref[k], rel=1e-4, abs=1e-5), k
+
+
+def test_torch_compile_matches_eager_and_keeps_the_state_dict():
+    torch.manual_seed(0)
+    ref = make("alda", OBS, 2)
+    fast = make("alda", OBS, 2, {"compile": "default"})
+    fast.load_state_dict(ref.state_dict())
+    batch = random_batch(b=4)
+    for step in range(2):  # a step with the actor update and one without
+        torch.manual_seed(3 + step)
+        m_ref = ref.update(copy.deepcopy(batch), step)
+        torch.manual_seed(3 + step)
+        m_fast = fast.update(copy.deepcopy(batch), step)
+        # Compiled kernels fuse and reorder float sums: equal up to float rounding.
+        for k in m_ref:
+            assert m_fast[k] == pytest.approx(m_ref[k], rel=1e-3, abs=1e-4), (step, k)
+    # The compiled views were used (online encoder, target encoder, decoder) and stay out of
+    # the module tree: checkpoints of compiled and eager agents are interchangeable.
+    assert len(fast._compiled) == 3
+    assert fast.state_dict().keys() == ref.state_dict().keys()
+    for k, v in fast.state_dict().items():
+        torch.testing.assert_close(v, ref.state_dict()[k], rtol=1e-3, atol=1e-4)

@@ -107,3 +107,14 @@ def soft_update(net: nn.Module, target: nn.Module, tau: float) -> None:
             tp.lerp_(p, tau)
         for b, tb in zip(net.buffers(), target.buffers()):
             tb.copy_(b)
+
+
+def fused_optimizer(cls: type[torch.optim.Optimizer], params: Any, **kwargs: Any
+                    ) -> torch.optim.Optimizer:
+    """`cls(params, fused=True, ...)`: Adam/AdamW's single-kernel step (the same
+    algorithm, fewer passes over the weights; on CPU since PyTorch 2.4), else the default."""
+    params = list(params)
+    try:
+        return cls(params, fused=True, **kwargs)
+    except (RuntimeError, TypeError, ValueError):
+        return cls(params, **kwargs)

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from alda.agents.base import Agent, Batch, frozen, soft_update
+from alda.agents.base import Agent, Batch, frozen, fused_optimizer, soft_update
 from alda.latent import AssociativeLatent
 from alda.networks import (
     Actor,
@@ -80,6 +80,9 @@ class ALDAConfig:
     reuse_encoder_pass: bool = True
     precision: Literal["fp32", "bf16"] = "fp32"
     channels_last: bool = False
+    # torch.compile of the encoder/decoder stacks in update(): "off", "default", or
+    # "reduce-overhead" (adds CUDA graphs on a GPU). The first updates pay the compilation.
+    compile: Literal["off", "default", "reduce-overhead"] = "off"
 
     def validate(self) -> None:
         checks = {
@@ -156,18 +159,23 @@ class SACALDA(Agent):
         self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(c.init_temperature)))
         self.target_entropy = -float(action_dim)
 
-        self.critic_optimizer = torch.optim.Adam(
-            [*self.critic.parameters(), *self.critic_projection.parameters(),
+        adam, adamw = torch.optim.Adam, torch.optim.AdamW
+        self.critic_optimizer = fused_optimizer(
+            adam, [*self.critic.parameters(), *self.critic_projection.parameters(),
              *self.history_encoder.parameters()], lr=c.critic_lr, betas=(c.critic_beta1, 0.999))
-        self.actor_optimizer = torch.optim.Adam(
-            [*self.actor.parameters(), *self.actor_projection.parameters()],
+        self.actor_optimizer = fused_optimizer(
+            adam, [*self.actor.parameters(), *self.actor_projection.parameters()],
             lr=c.actor_lr, betas=(c.actor_beta1, 0.999))
-        self.autoencoder_optimizer = torch.optim.AdamW(
-            [*self.encoder.parameters(), *self.decoder.parameters()],
+        self.autoencoder_optimizer = fused_optimizer(
+            adamw, [*self.encoder.parameters(), *self.decoder.parameters()],
             lr=c.encoder_lr, weight_decay=c.encoder_weight_decay)
-        self.latent_optimizer = torch.optim.Adam(self.latent.parameters(), lr=c.latent_lr)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=c.alpha_lr,
-                                                betas=(c.alpha_beta1, 0.999))
+        self.latent_optimizer = fused_optimizer(adam, self.latent.parameters(), lr=c.latent_lr)
+        self.alpha_optimizer = fused_optimizer(adam, [self.log_alpha], lr=c.alpha_lr,
+                                               betas=(c.alpha_beta1, 0.999))
+        # Compiled views of the conv stacks, built on first use by update() (act() stays
+        # eager: batch 1 would only add graphs). A plain dict keeps them out of the module
+        # tree, so parameters, state_dict and checkpoints are the same with and without.
+        self._compiled: dict[int, torch.nn.Module] = {}
 
     # ------------------------------------------------------------------ helpers
     def _targets(self) -> tuple[torch.nn.Module, ...]:
@@ -187,16 +195,30 @@ class SACALDA(Agent):
         return torch.autocast(self.device.type, dtype=torch.bfloat16,
                               enabled=self.config.precision == "bf16")
 
-    def _images(self, frames: torch.Tensor) -> torch.Tensor:
+    def _images(self, frames: torch.Tensor, dtype: torch.dtype = torch.float32
+                ) -> torch.Tensor:
         """uint8 (N, 3, H, W) -> float in [0, 1], in the configured memory format."""
-        x = frames.float().div_(255.0)
+        x = frames.to(dtype).div_(255.0)
         if self.config.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         return x
 
-    def _encode(self, encoder: torch.nn.Module, frames: torch.Tensor) -> torch.Tensor:
+    def _fast(self, module: torch.nn.Module) -> torch.nn.Module:
+        """The module itself, or its torch.compile'd view when `compile` is on."""
+        mode = self.config.compile
+        if mode == "off":
+            return module
+        if id(module) not in self._compiled:
+            self._compiled[id(module)] = torch.compile(module, mode=mode, dynamic=False)
+        return self._compiled[id(module)]
+
+    def _encode(self, encoder: torch.nn.Module, frames: torch.Tensor,
+                compiled: bool = True) -> torch.Tensor:
+        net = self._fast(encoder) if compiled else encoder
+        # In bf16 the pixels go straight to bfloat16 (k/255 rounds the same as via fp32).
+        dtype = torch.bfloat16 if self.config.precision == "bf16" else torch.float32
         with self._autocast():
-            return encoder(self._images(frames)).float()
+            return net(self._images(frames, dtype)).float()
 
     def embed(self, z_cont: torch.Tensor, target: bool = False) -> torch.Tensor:
         """(B, k, L) continuous latents -> history embedding (B, E) via the association."""
@@ -204,18 +226,19 @@ class SACALDA(Agent):
         history = self.history_encoder_target if target else self.history_encoder
         return history(latent(z_cont))
 
-    def encode_stack(self, obs: torch.Tensor, target: bool = False) -> torch.Tensor:
+    def encode_stack(self, obs: torch.Tensor, target: bool = False,
+                     compiled: bool = True) -> torch.Tensor:
         """uint8 stacks (B, 3k, H, W) -> continuous latents (B, k, L), frames folded into
         the batch."""
         encoder = self.encoder_target if target else self.encoder
-        return unfold_latents(self._encode(encoder, fold_frames(obs)), self.frame_stack)
+        return unfold_latents(self._encode(encoder, fold_frames(obs), compiled), self.frame_stack)
 
     # ---------------------------------------------------------------------- act
     @torch.no_grad()
     def act(self, obs: np.ndarray, sample: bool) -> np.ndarray:
         single = obs.ndim == 3
         x = torch.as_tensor(obs[None] if single else obs, device=self.device)
-        h = self.embed(self.encode_stack(x))
+        h = self.embed(self.encode_stack(x, compiled=False))
         mu, pi, _, _ = self.actor(self.actor_projection(h), sample=sample)
         a = (pi if sample else mu).cpu().numpy()
         return a[0] if single else a
@@ -277,7 +300,7 @@ class SACALDA(Agent):
         z_d = self.latent(z_new)
         commitment = (z_new - z_d.detach()).pow(2).mean(-1).mean()
         with self._autocast():
-            logits = self.decoder(self.latent.straight_through(z_new, z_d))
+            logits = self._fast(self.decoder)(self.latent.straight_through(z_new, z_d))
         bce = F.binary_cross_entropy_with_logits(logits.float(), target)
         loss = c.reconstruction_weight * bce + c.commitment_weight * commitment
         metrics = {"alda_loss": loss, "bce": bce, "commitment": commitment,

@@ -1,17 +1,18 @@
 # The cartpole-balance experiment of cartpole_balance_cpu.yaml rerun on the fast path
 # (the speed issue): identical method, task, batch (32), action repeat (4), seed phase and
 # evaluation schedule; only speed switches differ, so the curve is comparable step for step.
-# - agent.precision bf16: the encoder/decoder convolutions run under bfloat16 autocast
-#   (critic, actor and losses stay fp32); an update at batch 32 costs ~0.2 s instead of ~0.3 s.
+# - agent.precision bf16: the encoder/decoder stacks run in bfloat16 (autocast, GroupNorm
+#   kept in bf16); critic, actor and the losses stay fp32. With the fused Adam steps (on
+#   for every run) an update at batch 32 costs ~0.2 s instead of ~0.3 s in fp32.
 # - train.eval_workers 2: during an evaluation round training waits, so both cores run
 #   episodes (each suite split in two chunks; the returns equal in-process evaluation).
-# - 22,500 agent steps (90,000 simulator steps): what fits in about 110 minutes here.
+# - 20,000 agent steps (80,000 simulator steps): what fits in about 110 minutes here.
 agent_name: alda
 env:
   task: cartpole-balance
   action_repeat: 4
 train:
-  steps: 22500
+  steps: 20000
   seed_steps: 1000
   seed_updates: 500
   batch_size: 32
