@@ -1,6 +1,8 @@
 """Looking inside the learned representation (paper, section 5 and appendix):
-reconstructions, codebook usage per latent, latent traversals, and the correlation of
-each latent with the simulator's proprioceptive state."""
+reconstructions, codebook usage per latent, latent traversals, the correlation of each
+latent with the simulator's proprioceptive state, and a probe of how much of that state
+(velocities included) can be read from what the critic sees: the associated latents of
+the whole frame stack."""
 
 from __future__ import annotations
 
@@ -19,9 +21,10 @@ def collect(agent: SACALDA, env: Any, frames: int, seed: int = 0) -> dict[str, n
     """Run the mean policy; keep each newest frame, its continuous and associated
     latents, and the proprioceptive state from `info`."""
     obs, info = env.reset(seed=seed)
-    images, states = [], []
+    images, stacks, states = [], [], []
     while len(images) < frames:
         images.append(obs[-3:])
+        stacks.append(obs)
         states.append(info["state"])
         obs, _, term, trunc, info = env.step(agent.act(obs, sample=False))
         if term or trunc:
@@ -29,9 +32,37 @@ def collect(agent: SACALDA, env: Any, frames: int, seed: int = 0) -> dict[str, n
     x = torch.as_tensor(np.stack(images), device=agent.device)
     z = torch.cat([agent._encode(agent.encoder, chunk) for chunk in x.split(256)])
     z_d = agent.latent(z)
+    s = torch.as_tensor(np.stack(stacks), device=agent.device)
+    z_stack = torch.cat([agent.encode_stack(chunk, compiled=False) for chunk in s.split(128)])
     return {"images": np.stack(images), "z": z.cpu().numpy(), "z_d": z_d.cpu().numpy(),
             "codes": agent.latent.weights(z).argmax(-1).cpu().numpy(),
-            "states": np.stack(states)}
+            "states": np.stack(states),
+            # (N, k*L): the stack's continuous latents and their association, oldest first
+            "z_stack": z_stack.flatten(1).cpu().numpy(),
+            "z_d_stack": agent.latent(z_stack).flatten(1).cpu().numpy()}
+
+
+def state_probe(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
+                train_fraction: float = 0.8) -> np.ndarray:
+    """Held-out R^2 of a ridge regression from `features` (N, D) to each state variable.
+
+    Fitted on the first `train_fraction` of the (time-ordered) samples and scored on the
+    rest, so neighbouring frames do not leak between the two. A linear probe: a state
+    variable the critic's MLP could read only through a complicated function scores low."""
+    n = len(features)
+    cut = int(n * train_fraction)
+    if cut < 2 or n - cut < 2:
+        raise ValueError(f"state_probe needs more samples than {n}")
+    x = np.asarray(features, np.float64)
+    y = np.asarray(states, np.float64)
+    mu, sd = x[:cut].mean(0), x[:cut].std(0) + 1e-8
+    x = np.concatenate([(x - mu) / sd, np.ones((n, 1))], axis=1)
+    reg = ridge * np.eye(x.shape[1])
+    reg[-1, -1] = 0.0  # the intercept is not shrunk
+    w = np.linalg.solve(x[:cut].T @ x[:cut] + reg, x[:cut].T @ y[:cut])
+    residual = ((x[cut:] @ w - y[cut:]) ** 2).sum(0)
+    total = ((y[cut:] - y[cut:].mean(0)) ** 2).sum(0) + 1e-12
+    return 1.0 - residual / total
 
 
 @torch.no_grad()
@@ -48,8 +79,8 @@ def _grid(rows: list[np.ndarray]) -> np.ndarray:
 
 def analyze(agent: SACALDA, env: Any, out: str | Path, frames: int = 500,
             seed: int = 0) -> dict[str, Any]:
-    """Write reconstructions.png, traversals.png, codebook_usage.png/.csv and
-    state_correlation.png/.csv into `out`; return summary numbers."""
+    """Write reconstructions.png, traversals.png, codebook_usage.png/.csv,
+    state_correlation.png/.csv and state_probe.csv into `out`; return summary numbers."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -106,8 +137,19 @@ def analyze(agent: SACALDA, env: Any, out: str | Path, frames: int = 500,
     fig.savefig(out / "state_correlation.png", dpi=100)
     plt.close(fig)
 
+    # What the critic sees: the associated latents of the whole stack, against the
+    # continuous ones before association (what the association keeps).
+    probe = {name: state_probe(data[name], s) for name in ("z_d_stack", "z_stack")}
+    with open(out / "state_probe.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["features"] + [f"state_{i}" for i in range(s.shape[1])])
+        for name, r2 in probe.items():
+            w.writerow([name] + [f"{v:.4f}" for v in r2])
+
     active = int((usage.max(1) < 0.99).sum())  # latents whose code varies at all
     return {"frames": len(z), "psnr_db": psnr, "active_latents": active,
             "codes_used_per_latent": (usage > 0.01).sum(1).tolist(),
             "max_abs_state_correlation_per_latent": np.abs(corr).max(1).round(3).tolist(),
-            "encoder_output_range": [float(data["z"].min()), float(data["z"].max())]}
+            "encoder_output_range": [float(data["z"].min()), float(data["z"].max())],
+            "state_probe_r2_associated_stack": probe["z_d_stack"].round(3).tolist(),
+            "state_probe_r2_continuous_stack": probe["z_stack"].round(3).tolist()}

@@ -110,7 +110,8 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device
 
 
 def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: bool = False,
-        env_steps: int = 200, task: str = "walker-walk") -> dict[str, Any]:
+        env_steps: int = 200, task: str = "walker-walk", compile_mode: str = "off"
+        ) -> dict[str, Any]:
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     buf = _filled_replay(action_dim)
     repeats = 2 if quick else repeats
@@ -120,6 +121,9 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
         "bf16": {"precision": "bf16"},
         "fp32_straightforward": {"reuse_encoder_pass": False},
     }
+    if compile_mode != "off":  # compilation takes minutes on a small CPU: opt-in
+        variants[f"fp32_compile_{compile_mode}"] = {"compile": compile_mode}
+        variants[f"bf16_compile_{compile_mode}"] = {"precision": "bf16", "compile": compile_mode}
     for name, (ms, gflop) in time_updates(variants, batch_size, action_dim, repeats, device,
                                           buf).items():
         results["update_ms"][name] = ms
@@ -132,8 +136,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     results["floor_ms"] = {"fp32": 1000 * results["gflop_per_update"]["fp32"] / peak32,
                            "bf16": 1000 * results["gflop_per_update"]["bf16"] / peak16}
     results["speedup_vs_straightforward"] = {
-        k: results["update_ms"]["fp32_straightforward"] / results["update_ms"][k]
-        for k in ("fp32", "bf16")}
+        k: results["update_ms"]["fp32_straightforward"] / ms
+        for k, ms in results["update_ms"].items() if k != "fp32_straightforward"}
     results["replay_bytes_per_transition"] = ReplayBuffer(
         1000, (3, 64, 64), action_dim, 3).bytes_per_transition()
     suites = ["train", "color_hard", "distracting_cs"]
@@ -157,8 +161,8 @@ def format_table(r: dict[str, Any]) -> str:
         lines.append(f"| {k} | {ms:.1f} | {1000 / ms:.2f} | "
                      f"{r['gflop_per_update'][k]:.1f} | {r['gflops_achieved'][k]:.1f} |")
     s = r["speedup_vs_straightforward"]
-    lines.append(f"speed-up over the straightforward computation: fp32 {s['fp32']:.2f}x, "
-                 f"bf16 {s['bf16']:.2f}x")
+    lines.append("speed-up over the straightforward computation: "
+                 + ", ".join(f"{k} {v:.2f}x" for k, v in s.items()))
     f, p = r["floor_ms"], r["matmul_gflops"]
     lines.append(f"floor (counted FLOPs at large-matmul speed {p['fp32']:.0f} / {p['bf16']:.0f} "
                  f"GFLOP/s): fp32 {f['fp32']:.0f} ms, bf16 {f['bf16']:.0f} ms")
@@ -172,6 +176,6 @@ def format_table(r: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     r = run(batch_size=args.batch_size, action_dim=args.action_dim, repeats=args.repeats,
-            quick=args.quick)
+            quick=args.quick, compile_mode=args.compile)
     print(json.dumps(r, indent=2) if args.json else format_table(r))
     return 0

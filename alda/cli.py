@@ -194,6 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--action-dim", type=int, default=6)
     p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--compile", default="off", choices=["off", "default", "reduce-overhead"],
+                   help="also time torch.compile'd variants (reduce-overhead: CUDA graphs)")
     p.set_defaults(func=_bench)
 
     from alda.envs.cli import add_envs_parser

@@ -52,6 +52,10 @@ class TrainConfig:
     device: str = "auto"
     deterministic: bool = False
     threads: int = 0  # torch intra-op threads; 0: leave torch's default
+    # Stop training at the first episode end after this many minutes of the run's training
+    # wall-clock (summed over resumes), then evaluate, checkpoint and summarise as at the
+    # last step; 0: no limit. The final evaluation comes on top of the limit.
+    time_limit_min: float = 0.0
 
 
 @dataclass
@@ -265,6 +269,8 @@ def validate(cfg: Config) -> None:
     if t.batch_size > t.buffer_capacity:
         problems.append(f"train.batch_size ({t.batch_size}) is larger than "
                         f"train.buffer_capacity ({t.buffer_capacity})")
+    if t.time_limit_min < 0:
+        problems.append(f"train.time_limit_min must be >= 0 (0: no limit), got {t.time_limit_min}")
     if t.seed_steps < 1 and t.steps > 0:
         problems.append("train.seed_steps must be >= 1 (the buffer needs data before updates)")
     bad_suites = [s for s in t.eval_suites if s not in SUITES]

@@ -121,6 +121,7 @@ class Trainer:
         self.step, self.episode, self.updates = 0, 0, 0
         self.next_eval = 0
         self.elapsed_before = 0.0
+        self.time_limit_reached = False
         # Metrics of the current logging window (saved with checkpoints so a resumed run
         # logs the same averages as an uninterrupted one).
         self.window: dict[str, list[float]] = {}
@@ -333,6 +334,12 @@ class Trainer:
 
             # Checkpoints come after the log row and before the next reset, so a resumed
             # run continues exactly where the checkpoint was taken.
+            elapsed = self.elapsed_before + time.time() - self.t_start
+            if episode_over and 0 < t.time_limit_min <= elapsed / 60:
+                self.time_limit_reached = True
+                print(f"alda: time limit of {t.time_limit_min:g} min reached at step "
+                      f"{self.step}; final evaluation and checkpoint", flush=True)
+                break
             if episode_over:
                 if (self.step - last_checkpoint_step >= t.checkpoint_every
                         or self.step >= t.steps):
@@ -347,7 +354,11 @@ class Trainer:
                       f"  alda train --resume {self.run_dir}", flush=True)
                 return {"stopped": True, "step": self.step}
 
-        if t.eval_episodes and self.next_eval <= t.steps:
+        # Every run ends with an evaluation of its last step (unless one was just made),
+        # also when steps is no multiple of eval_every or the time limit stopped it.
+        evaluated = any(r["policy"] == "agent" and int(float(r["step"])) == self.step
+                        for r in self.eval_log.rows)
+        if t.eval_episodes and not evaluated:
             self.evaluate()
             self.next_eval = t.steps + 1
         if self.step > last_checkpoint_step or not self.checkpoints.paths():
@@ -356,6 +367,9 @@ class Trainer:
 
     def finish(self) -> dict[str, Any]:
         summary = summarize(self.run_dir)
+        if self.time_limit_reached:
+            summary["stopped_by_time_limit"] = {
+                "step": self.step, "time_limit_min": self.cfg.train.time_limit_min}
         summary["wall_clock"] = format_duration(self.elapsed_before + time.time() - self.t_start)
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         table = summary_table(summary)
@@ -407,7 +421,7 @@ def summary_table(summary: dict[str, Any]) -> str:
 RESUME_OVERRIDABLE = ("train.steps", "train.eval_every", "train.eval_episodes",
                       "train.eval_workers", "train.eval_video", "train.checkpoint_every",
                       "train.keep_checkpoints", "train.log_every", "train.device",
-                      "train.threads")
+                      "train.threads", "train.time_limit_min")
 
 
 def config_from_run(run_dir: Path, overrides: list[str] | None = None) -> Config:

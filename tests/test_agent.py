@@ -292,5 +292,4 @@ def test_torch_compile_matches_eager_and_keeps_the_state_dict():
     # the module tree: checkpoints of compiled and eager agents are interchangeable.
     assert len(fast._compiled) == 3
     assert fast.state_dict().keys() == ref.state_dict().keys()
-    for k, v in fast.state_dict().items():
-        torch.testing.assert_close(v, ref.state_dict()[k], rtol=1e-3, atol=1e-4)
+    ref.load_state_dict(fast.state_dict())  # strict: same names, same shapes

@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from alda.agents import make
-from alda.analysis import analyze, collect
+from alda.analysis import analyze, collect, state_probe
 from alda.envs import make_env
 
 
@@ -21,14 +21,34 @@ def test_analysis_outputs(tmp_path):
     picked = codebook[np.arange(12), data["codes"]]
     assert np.abs(picked - data["z_d"]).mean() < 0.05
     summary = analyze(agent, env, tmp_path, frames=30)
+    assert data["z_d_stack"].shape == data["z_stack"].shape == (30, 3 * 12)
+    # The stack's newest frame is the frame `z` encodes.
+    assert np.allclose(data["z_stack"][:, -12:], data["z"], atol=1e-5)
     for name in ("reconstructions.png", "traversals.png", "codebook_usage.png",
-                 "codebook_usage.csv", "state_correlation.png", "state_correlation.csv"):
+                 "codebook_usage.csv", "state_correlation.png", "state_correlation.csv",
+                 "state_probe.csv"):
         assert (tmp_path / name).is_file(), name
     usage = np.loadtxt(tmp_path / "codebook_usage.csv", delimiter=",", skiprows=1)[:, 1:]
     assert usage.shape == (12, 12) and np.allclose(usage.sum(1), 1.0, atol=1e-3)
     corr = np.loadtxt(tmp_path / "state_correlation.csv", delimiter=",")
     assert corr.shape == (12, data["states"].shape[1]) and np.all(np.abs(corr) <= 1 + 1e-6)
     assert summary["frames"] == 30 and summary["psnr_db"] > 0
+    assert len(summary["state_probe_r2_associated_stack"]) == data["states"].shape[1]
+
+
+def test_state_probe_reads_linear_state_and_not_noise():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(400, 6))
+    w = np.array([[1.0, 0.0], [0.5, 0.0], [0.0, 0.0], [0.0, 2.0], [0.0, 0.0], [0.0, 0.0]])
+    states = np.concatenate([x @ w + 3.0, rng.normal(size=(400, 1))], axis=1)
+    r2 = state_probe(x, states)
+    # Columns 0 and 1 are exact linear functions of the features: R^2 = 1; the noise
+    # column is unrelated: held-out R^2 near 0 (slightly negative is possible).
+    assert r2[0] > 0.999 and r2[1] > 0.999
+    assert -0.1 < r2[2] < 0.05
+    # A velocity is a difference of positions in two frames: readable from the stack.
+    pos = rng.normal(size=(400, 2))
+    assert state_probe(pos, pos[:, 1:] - pos[:, :1])[0] > 0.999
 
 
 def test_evaluation_video_is_a_decodable_mp4(tmp_path):

@@ -227,3 +227,30 @@ def test_a_finished_run_can_be_extended_on_resume(tmp_path, capsys):
     assert "steps: 80" in (run / "config.yaml").read_text()
     assert list(run.glob("config.before-resume-*.yaml"))  # the old config is kept
     assert [int(r["step"]) for r in rows(run / "train.csv")] == [20, 40, 60, 80]
+
+
+def test_time_limit_stops_at_an_episode_end_with_a_final_evaluation(tmp_path):
+    # Episodes are 40 agent steps here (1000 / action repeat 25); a limit that is already
+    # spent stops the run at the first episode end.
+    cfg = tiny("train.steps=200", "train.eval_every=1000", "train.checkpoint_every=1000",
+               "train.time_limit_min=0.0001")
+    summary = Trainer(cfg, tmp_path / "run", quiet=True).run()
+    assert summary["stopped_by_time_limit"]["step"] == 40
+    evals = rows(tmp_path / "run" / "eval.csv")
+    assert {(r["policy"], int(r["step"])) for r in evals} == {
+        ("random", 0), ("agent", 0), ("agent", 40)}
+    ckpts = sorted((tmp_path / "run" / "checkpoints").glob("step_*.pt"))
+    assert [p.name for p in ckpts] == ["step_000000040.pt"]
+    assert load_checkpoint(ckpts[-1])["step"] == 40
+
+
+def test_negative_time_limit_is_refused():
+    with pytest.raises(AldaError, match="time_limit_min must be >= 0"):
+        tiny("train.time_limit_min=-1")
+
+
+def test_a_run_always_ends_with_an_evaluation_of_its_last_step(tmp_path):
+    cfg = tiny("train.steps=60", "train.eval_every=40", "train.checkpoint_every=1000")
+    Trainer(cfg, tmp_path / "run", quiet=True).run()
+    evals = rows(tmp_path / "run" / "eval.csv")
+    assert sorted(int(r["step"]) for r in evals if r["policy"] == "agent") == [0, 40, 60]
