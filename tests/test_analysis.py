@@ -23,7 +23,8 @@ def test_analysis_outputs(tmp_path):
     summary = analyze(agent, env, tmp_path, frames=30)
     assert data["z_d_stack"].shape == data["z_stack"].shape == (30, 3 * 12)
     # The stack's newest frame is the frame `z` encodes.
-    assert np.allclose(data["z_stack"][:, -12:], data["z"], atol=1e-5)
+    # (equal up to float summation order: the two passes batch different frames)
+    assert np.allclose(data["z_stack"][:, -12:], data["z"], atol=1e-4)
     for name in ("reconstructions.png", "traversals.png", "codebook_usage.png",
                  "codebook_usage.csv", "state_correlation.png", "state_correlation.csv",
                  "state_probe.csv"):
