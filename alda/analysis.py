@@ -21,20 +21,19 @@ def collect(agent: SACALDA, env: Any, frames: int, seed: int = 0) -> dict[str, n
     """Run the mean policy; keep each newest frame, its continuous and associated
     latents, and the proprioceptive state from `info`."""
     obs, info = env.reset(seed=seed)
-    images, stacks, states = [], [], []
-    while len(images) < frames:
-        images.append(obs[-3:])
+    stacks, states = [], []
+    while len(stacks) < frames:
         stacks.append(obs)
         states.append(info["state"])
         obs, _, term, trunc, info = env.step(agent.act(obs, sample=False))
         if term or trunc:
             obs, info = env.reset()
-    x = torch.as_tensor(np.stack(images), device=agent.device)
-    z = torch.cat([agent._encode(agent.encoder, chunk) for chunk in x.split(256)])
-    z_d = agent.latent(z)
+    # One encoder pass over the stacks; the newest frame's latents are the last row.
     s = torch.as_tensor(np.stack(stacks), device=agent.device)
     z_stack = torch.cat([agent.encode_stack(chunk, compiled=False) for chunk in s.split(128)])
-    return {"images": np.stack(images), "z": z.cpu().numpy(), "z_d": z_d.cpu().numpy(),
+    z = z_stack[:, -1]
+    z_d = agent.latent(z)
+    return {"images": s[:, -3:].cpu().numpy(), "z": z.cpu().numpy(), "z_d": z_d.cpu().numpy(),
             "codes": agent.latent.weights(z).argmax(-1).cpu().numpy(),
             "states": np.stack(states),
             # (N, k*L): the stack's continuous latents and their association, oldest first

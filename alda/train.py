@@ -171,7 +171,7 @@ class Trainer:
                 "step": self.step, "episode": self.episode, "updates": self.updates,
                 "next_eval": self.next_eval, "window": self.window,
                 "returns": self.returns,
-                "elapsed": self.elapsed_before + time.time() - self.t_start,
+                "elapsed": self._elapsed(),
                 "torch_rng": torch.get_rng_state(),
                 "action_rng": json.dumps(self.rng.bit_generator.state)}
 
@@ -233,6 +233,10 @@ class Trainer:
         print(f"\nalda: received {signal.Signals(signum).name}; finishing this step, then "
               "checkpointing", flush=True)
 
+    def _elapsed(self) -> float:
+        """Seconds of training wall-clock, summed over resumes."""
+        return self.elapsed_before + time.time() - self.t_start
+
     # -------------------------------------------------------------- evaluation
     def evaluate(self, random_policy: bool = False) -> list[SuiteResult]:
         t = self.cfg.train
@@ -253,7 +257,7 @@ class Trainer:
             self.eval_log.write({"step": self.step, "suite": r.suite, "policy": policy,
                                  "return_mean": r.mean, "return_std": r.std,
                                  "episodes": len(r.returns),
-                                 "elapsed_s": self.elapsed_before + time.time() - self.t_start})
+                                 "elapsed_s": self._elapsed()})
             self.tb.scalars(f"eval_{policy}", {r.suite: r.mean}, self.step)
         if not self.quiet:
             shown = ", ".join(f"{r.suite} {r.mean:.1f}" for r in results)
@@ -315,7 +319,7 @@ class Trainer:
             if self.step % t.log_every == 0 or self.step >= t.steps:
                 row = {"step": self.step, "episode": self.episode, "updates": self.updates,
                        "steps_per_s": progress.rate(self.step),
-                       "elapsed_s": self.elapsed_before + time.time() - self.t_start}
+                       "elapsed_s": self._elapsed()}
                 if returns:
                     row["episode_return"] = float(np.mean(returns))
                 row.update({k: float(np.mean(v)) for k, v in window.items()})
@@ -334,8 +338,7 @@ class Trainer:
 
             # Checkpoints come after the log row and before the next reset, so a resumed
             # run continues exactly where the checkpoint was taken.
-            elapsed = self.elapsed_before + time.time() - self.t_start
-            if episode_over and 0 < t.time_limit_min <= elapsed / 60:
+            if episode_over and 0 < t.time_limit_min <= self._elapsed() / 60:
                 self.time_limit_reached = True
                 print(f"alda: time limit of {t.time_limit_min:g} min reached at step "
                       f"{self.step}; final evaluation and checkpoint", flush=True)
@@ -370,7 +373,7 @@ class Trainer:
         if self.time_limit_reached:
             summary["stopped_by_time_limit"] = {
                 "step": self.step, "time_limit_min": self.cfg.train.time_limit_min}
-        summary["wall_clock"] = format_duration(self.elapsed_before + time.time() - self.t_start)
+        summary["wall_clock"] = format_duration(self._elapsed())
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         table = summary_table(summary)
         (self.run_dir / "summary.md").write_text(table + "\n")

@@ -243,48 +243,45 @@ def test_config_defaults_match_spec():
         0.01, 0.0, 0.1)
 
 
-def test_bf16_autocast_matches_fp32_losses():
+def paired_agents(config: dict) -> tuple:
+    """A default (fp32, eager) agent and one with `config`, holding the same weights."""
     torch.manual_seed(0)
-    fp32 = make("alda", OBS, 2)
-    bf16 = make("alda", OBS, 2, {"precision": "bf16"})
-    bf16.load_state_dict(fp32.state_dict())
-    batch = random_batch(b=8)
-    torch.manual_seed(3)
-    m32 = fp32.update(copy.deepcopy(batch), 0)
-    torch.manual_seed(3)
-    m16 = bf16.update(copy.deepcopy(batch), 0)
+    ref = make("alda", OBS, 2)
+    fast = make("alda", OBS, 2, config)
+    fast.load_state_dict(ref.state_dict())
+    return ref, fast
+
+
+def paired_updates(ref, fast, batch: Batch, step: int) -> tuple[dict, dict]:
+    """One update of each agent on the same batch with the same sampling noise."""
+    torch.manual_seed(3 + step)
+    m_ref = ref.update(copy.deepcopy(batch), step)
+    torch.manual_seed(3 + step)
+    return m_ref, fast.update(copy.deepcopy(batch), step)
+
+
+def test_bf16_autocast_matches_fp32_losses():
+    fp32, bf16 = paired_agents({"precision": "bf16"})
+    m32, m16 = paired_updates(fp32, bf16, random_batch(b=8), 0)
     # bfloat16 keeps ~3 significant digits: the losses agree to a few percent.
     for k in ("critic_loss", "bce", "actor_loss"):
         assert m16[k] == pytest.approx(m32[k], rel=0.05, abs=0.02), k
 
 
 def test_channels_last_matches_fp32_losses():
-    torch.manual_seed(0)
-    ref = make("alda", OBS, 2)
-    cl = make("alda", OBS, 2, {"channels_last": True})
-    cl.load_state_dict(ref.state_dict())
+    ref, cl = paired_agents({"channels_last": True})
     assert cl.encoder.convs[0].weight.is_contiguous(memory_format=torch.channels_last)
-    batch = random_batch(b=8)
-    torch.manual_seed(3)
-    m_ref = ref.update(copy.deepcopy(batch), 0)
-    torch.manual_seed(3)
-    m_cl = cl.update(copy.deepcopy(batch), 0)
+    m_ref, m_cl = paired_updates(ref, cl, random_batch(b=8), 0)
     # Only the memory layout differs: the same numbers up to float summation order.
     for k in m_ref:
         assert m_cl[k] == pytest.approx(m_ref[k], rel=1e-4, abs=1e-5), k
 
 
 def test_torch_compile_matches_eager_and_keeps_the_state_dict():
-    torch.manual_seed(0)
-    ref = make("alda", OBS, 2)
-    fast = make("alda", OBS, 2, {"compile": "default"})
-    fast.load_state_dict(ref.state_dict())
+    ref, fast = paired_agents({"compile": "default"})
     batch = random_batch(b=4)
     for step in range(2):  # a step with the actor update and one without
-        torch.manual_seed(3 + step)
-        m_ref = ref.update(copy.deepcopy(batch), step)
-        torch.manual_seed(3 + step)
-        m_fast = fast.update(copy.deepcopy(batch), step)
+        m_ref, m_fast = paired_updates(ref, fast, batch, step)
         # Compiled kernels fuse and reorder float sums: equal up to float rounding.
         for k in m_ref:
             assert m_fast[k] == pytest.approx(m_ref[k], rel=1e-3, abs=1e-4), (step, k)
