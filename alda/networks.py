@@ -27,7 +27,8 @@ def delta_orthogonal_(weight: torch.Tensor, gain: float) -> None:
 def weight_init(module: nn.Module) -> None:
     """Orthogonal Linear, delta-orthogonal Conv2d/ConvTranspose2d, zero biases.
 
-    Conv1d (history encoder) and norm layers keep PyTorch's defaults, as in the release.
+    Conv1d (the history encoder's) and norm layers keep PyTorch's defaults, as in the
+    release; the history encoder's Linear is orthogonal like every other Linear.
     """
     if isinstance(module, nn.Linear):
         nn.init.orthogonal_(module.weight)

@@ -47,6 +47,33 @@ def test_parts_have_the_papers_names(agent):
     assert agent.latent.beta == 100.0 and agent.latent.codebook.shape == (12, 12)
 
 
+def test_initialisation_follows_the_spec():
+    torch.manual_seed(0)
+    a = make("alda", OBS, 2)
+    # Every Linear, the history encoder's included, is orthogonal with zero bias.
+    for part in (a.encoder, a.decoder, a.history_encoder, a.actor_projection,
+                 a.critic_projection, a.actor, a.critic):
+        for m in part.modules():
+            if isinstance(m, torch.nn.Linear):
+                w = m.weight
+                gram = w @ w.T if w.shape[0] <= w.shape[1] else w.T @ w
+                assert torch.allclose(gram, torch.eye(len(gram)), atol=1e-4)
+                assert torch.count_nonzero(m.bias) == 0
+    # Delta-orthogonal 2D (transposed) convolutions: only the centre tap is non-zero.
+    for part in (a.encoder, a.decoder):
+        for m in part.modules():
+            if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
+                c = m.kernel_size[0] // 2
+                w = m.weight.clone()
+                centre = w[:, :, c, c].clone()
+                w[:, :, c, c] = 0
+                assert torch.count_nonzero(w) == 0 and torch.count_nonzero(centre) > 0
+                assert torch.count_nonzero(m.bias) == 0
+    # The history encoder's Conv1d layers keep PyTorch's default (non-zero bias).
+    conv1d = [m for m in a.history_encoder.modules() if isinstance(m, torch.nn.Conv1d)]
+    assert len(conv1d) == 2 and all(torch.count_nonzero(m.bias) > 0 for m in conv1d)
+
+
 def test_frame_folding_and_unfolding_keeps_frames_in_order():
     b, k = 2, 3
     obs = torch.zeros(b, 3 * k, 4, 4)

@@ -139,8 +139,10 @@ class SACALDA(Agent):
         self.critic_projection = Projection(c.embedding_size)
         self.actor = Actor(c.embedding_size, action_dim, c.hidden_dim, c.log_std_min, c.log_std_max)
         self.critic = Critic(c.embedding_size, action_dim, c.hidden_dim)
-        for m in (self.encoder, self.decoder, self.actor_projection, self.critic_projection,
-                  self.actor, self.critic):
+        # The history encoder's Linear is orthogonal too; its Conv1d layers keep PyTorch's
+        # defaults (weight_init leaves Conv1d alone).
+        for m in (self.encoder, self.decoder, self.history_encoder, self.actor_projection,
+                  self.critic_projection, self.actor, self.critic):
             m.apply(weight_init)
         if c.channels_last:  # conv weights in NHWC too, so oneDNN/cuDNN need no reorders
             self.encoder.to(memory_format=torch.channels_last)
