@@ -1,8 +1,9 @@
 """Looking inside the learned representation (paper, section 5 and appendix):
 reconstructions, codebook usage per latent, latent traversals, the correlation of each
-latent with the simulator's proprioceptive state, and a probe of how much of that state
+latent with the simulator's proprioceptive state, a probe of how much of that state
 (velocities included) can be read from what the critic sees: the associated latents of
-the whole frame stack."""
+the whole frame stack, and the critic itself: its Q-values against the returns the
+policy actually obtained, and Q over a sweep of actions (does it tell actions apart?)."""
 
 from __future__ import annotations
 
@@ -21,13 +22,23 @@ def collect(agent: SACALDA, env: Any, frames: int, seed: int = 0) -> dict[str, n
     """Run the mean policy; keep each newest frame, its continuous and associated
     latents, and the proprioceptive state from `info`."""
     obs, info = env.reset(seed=seed)
-    stacks, states = [], []
+    stacks, states, actions, rewards, episodes, ends, tails = [], [], [], [], [], [], []
+    episode = 0
     while len(stacks) < frames:
         stacks.append(obs)
         states.append(info["state"])
-        obs, _, term, trunc, info = env.step(agent.act(obs, sample=False))
+        action = agent.act(obs, sample=False)
+        obs, reward, term, trunc, info = env.step(action)
+        actions.append(action)
+        rewards.append(reward)
+        episodes.append(episode)
+        ends.append("terminated" if term else "truncated" if trunc else "")
         if term or trunc:
+            tails.append(obs)  # the state after a time-limit end: its value bootstraps
             obs, info = env.reset()
+            episode += 1
+    if not (term or trunc):
+        tails.append(obs)  # the data ends mid-episode
     # One encoder pass over the stacks; the newest frame's latents are the last row.
     s = torch.as_tensor(np.stack(stacks), device=agent.device)
     z_stack = torch.cat([agent.encode_stack(chunk, compiled=False) for chunk in s.split(128)])
@@ -36,6 +47,11 @@ def collect(agent: SACALDA, env: Any, frames: int, seed: int = 0) -> dict[str, n
     return {"images": s[:, -3:].cpu().numpy(), "z": z.cpu().numpy(), "z_d": z_d.cpu().numpy(),
             "codes": agent.latent.weights(z).argmax(-1).cpu().numpy(),
             "states": np.stack(states),
+            "actions": np.stack(actions).astype(np.float32),
+            "rewards": np.asarray(rewards, np.float64),
+            "episodes": np.asarray(episodes), "ends": np.asarray(ends),
+            # (episodes, 3k, H, W): the observation after each episode's last step
+            "tail_stacks": np.stack(tails),
             # (N, k*L): the stack's continuous latents and their association, oldest first
             "z_stack": z_stack.flatten(1).cpu().numpy(),
             "z_d_stack": agent.latent(z_stack).flatten(1).cpu().numpy()}
@@ -64,6 +80,62 @@ def state_probe(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
     return 1.0 - residual / total
 
 
+def discounted_returns(rewards: np.ndarray, episodes: np.ndarray, ends: np.ndarray,
+                       discount: float, tail_values: np.ndarray) -> np.ndarray:
+    """G_t = sum_i discount^(i-t) r_i to the end of t's episode in the data, plus
+    discount^(T-t) * tail value where the episode did not terminate (a time-limit end or
+    the data's end bootstraps, as the TD target does). `tail_values[e]` is episode e's."""
+    g = np.zeros(len(rewards))
+    for t in range(len(rewards) - 1, -1, -1):
+        last = t == len(rewards) - 1 or episodes[t + 1] != episodes[t]
+        if last:
+            nxt = 0.0 if ends[t] == "terminated" else tail_values[episodes[t]]
+        else:
+            nxt = g[t + 1]
+        g[t] = rewards[t] + discount * nxt
+    return g
+
+
+@torch.no_grad()
+def q_values(agent: SACALDA, z_stack: torch.Tensor, actions: torch.Tensor) -> np.ndarray:
+    """min(Q1, Q2) of the critic for (N, k, L) continuous stack latents and (N, A) actions."""
+    e = agent.critic_projection(agent.embed(z_stack))
+    q1, q2 = agent.critic(e, actions)
+    return torch.min(q1, q2).squeeze(-1).cpu().numpy()
+
+
+@torch.no_grad()
+def critic_diagnostics(agent: SACALDA, data: dict[str, np.ndarray], grid: int = 21
+                       ) -> dict[str, np.ndarray]:
+    """What the critic says along the collected trajectory.
+
+    - `q`: Q(s_t, a_t) of the actions taken (the mean policy's); `returns`: the
+      discounted return that followed (bootstrapped at a time-limit end with the
+      critic's own value of the last state, so a calibrated critic matches it).
+    - `sweep`: Q(s_t, a) with action dimension `dim` swept over `grid` values in
+      [-1, 1] and the others at the policy's action, (A, N, grid)."""
+    k = agent.frame_stack
+    z = torch.as_tensor(data["z_stack"], device=agent.device).view(len(data["z_stack"]), k, -1)
+    actions = torch.as_tensor(data["actions"], device=agent.device)
+    q = q_values(agent, z, actions)
+    # Each episode's tail value: Q of the state after its last step, at the policy's action
+    # (a terminated episode has none; discounted_returns ignores it then).
+    tail = torch.as_tensor(data["tail_stacks"], device=agent.device)
+    tail_actions = torch.as_tensor(agent.act(data["tail_stacks"], sample=False),
+                                   device=agent.device)
+    tails = q_values(agent, agent.encode_stack(tail, compiled=False), tail_actions)
+    returns = discounted_returns(data["rewards"], data["episodes"], data["ends"],
+                                 agent.config.discount, tails)
+    values = torch.linspace(-1, 1, grid, device=agent.device)
+    sweep = np.zeros((actions.shape[1], len(actions), grid))
+    for dim in range(actions.shape[1]):
+        for j, v in enumerate(values):
+            a = actions.clone()
+            a[:, dim] = v
+            sweep[dim, :, j] = q_values(agent, z, a)
+    return {"q": q, "returns": returns, "sweep": sweep, "grid": values.cpu().numpy()}
+
+
 @torch.no_grad()
 def decode(agent: SACALDA, z_d: np.ndarray) -> np.ndarray:
     logits = agent.decoder(torch.as_tensor(z_d, device=agent.device, dtype=torch.float32))
@@ -79,7 +151,8 @@ def _grid(rows: list[np.ndarray]) -> np.ndarray:
 def analyze(agent: SACALDA, env: Any, out: str | Path, frames: int = 500,
             seed: int = 0) -> dict[str, Any]:
     """Write reconstructions.png, traversals.png, codebook_usage.png/.csv,
-    state_correlation.png/.csv and state_probe.csv into `out`; return summary numbers."""
+    state_correlation.png/.csv, state_probe.csv and q_values.png/.csv into `out`; return
+    summary numbers."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -145,10 +218,56 @@ def analyze(agent: SACALDA, env: Any, out: str | Path, frames: int = 500,
         for name, r2 in probe.items():
             w.writerow([name] + [f"{v:.4f}" for v in r2])
 
+    # The critic: its values against the returns that followed, and over an action sweep.
+    critic = critic_diagnostics(agent, data)
+    q, ret, sweep, grid = critic["q"], critic["returns"], critic["sweep"], critic["grid"]
+    n_act = data["actions"].shape[1]
+    with open(out / "q_values.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "episode", *[f"action_{i}" for i in range(n_act)], "reward", "q",
+                    "discounted_return", *[f"argmax_q_action_{i}" for i in range(n_act)],
+                    *[f"q_spread_{i}" for i in range(n_act)]])
+        for t in range(len(q)):
+            w.writerow([t, int(data["episodes"][t]),
+                        *[f"{a:.4f}" for a in data["actions"][t]],
+                        f"{data['rewards'][t]:.4f}", f"{q[t]:.4f}", f"{ret[t]:.4f}",
+                        *[f"{grid[sweep[d, t].argmax()]:.2f}" for d in range(n_act)],
+                        *[f"{np.ptp(sweep[d, t]):.4f}" for d in range(n_act)]])
+    fig, axes = plt.subplots(1, 1 + n_act, figsize=(5 * (1 + n_act), 4), squeeze=False)
+    ax = axes[0, 0]
+    ax.plot(q, label="Q(s, a) of the action taken")
+    ax.plot(ret, label="discounted return that followed")
+    ax.set(xlabel="agent step", ylabel="value", title="critic against returns")
+    ax.legend(fontsize=8)
+    for d in range(n_act):
+        ax = axes[0, 1 + d]
+        # Per state, Q relative to its best action: where the critic puts its preference.
+        rel = sweep[d] - sweep[d].max(1, keepdims=True)
+        im = ax.imshow(rel.T, aspect="auto", origin="lower", cmap="viridis",
+                       extent=(0, len(q), -1, 1))
+        ax.plot(np.arange(len(q)) + 0.5, data["actions"][:, d], "r.", ms=2,
+                label="policy's action")
+        ax.set(xlabel="agent step", ylabel=f"action {d}",
+               title=f"Q(s, a) - max_a Q, action {d} swept")
+        ax.legend(fontsize=8, loc="upper right")
+        fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    fig.savefig(out / "q_values.png", dpi=100)
+    plt.close(fig)
+
     active = int((usage.max(1) < 0.99).sum())  # latents whose code varies at all
     return {"frames": len(z), "psnr_db": psnr, "active_latents": active,
             "codes_used_per_latent": (usage > 0.01).sum(1).tolist(),
             "max_abs_state_correlation_per_latent": np.abs(corr).max(1).round(3).tolist(),
             "encoder_output_range": [float(data["z"].min()), float(data["z"].max())],
             "state_probe_r2_associated_stack": probe["z_d_stack"].round(3).tolist(),
-            "state_probe_r2_continuous_stack": probe["z_stack"].round(3).tolist()}
+            "state_probe_r2_continuous_stack": probe["z_stack"].round(3).tolist(),
+            "episode_returns": [round(float(data["rewards"][data["episodes"] == e].sum()), 1)
+                                for e in range(int(data["episodes"].max()) + 1)],
+            "mean_q": round(float(q.mean()), 3), "mean_return": round(float(ret.mean()), 3),
+            "q_return_correlation": round(float(np.corrcoef(q, ret)[0, 1]), 3)
+            if q.std() > 0 and ret.std() > 0 else float("nan"),
+            # How much Q varies over the action sweep, per state (mean over states).
+            "q_spread_over_actions": [round(float(np.ptp(sweep[d], axis=1).mean()), 4)
+                                      for d in range(n_act)],
+            "mean_abs_action": np.abs(data["actions"]).mean(0).round(3).tolist()}

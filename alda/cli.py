@@ -107,7 +107,7 @@ def _analyze(args: argparse.Namespace) -> int:
     for key, value in summary.items():
         print(f"{key}: {json.dumps(value)}")
     print(f"wrote reconstructions.png, traversals.png, codebook_usage.png/.csv, "
-          f"state_correlation.png/.csv to {args.out}")
+          f"state_correlation.png/.csv, state_probe.csv, q_values.png/.csv to {args.out}")
     return 0
 
 
@@ -168,8 +168,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", help="save the first episode as this mp4")
     p.set_defaults(func=_eval)
 
-    p = sub.add_parser("analyze", help="reconstructions, codebook usage, traversals and "
-                       "latent-state correlation of a checkpoint")
+    p = sub.add_parser("analyze", help="reconstructions, codebook usage, traversals, "
+                       "latent-state correlation, state probe and critic values of a "
+                       "checkpoint")
     p.add_argument("checkpoint")
     p.add_argument("--suite", default="train")
     p.add_argument("--frames", type=int, default=500)

@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from alda.agents import make
-from alda.analysis import analyze, collect, state_probe
+from alda.analysis import analyze, collect, critic_diagnostics, discounted_returns, state_probe
 from alda.envs import make_env
 
 
@@ -27,7 +27,7 @@ def test_analysis_outputs(tmp_path):
     assert np.allclose(data["z_stack"][:, -12:], data["z"], atol=1e-4)
     for name in ("reconstructions.png", "traversals.png", "codebook_usage.png",
                  "codebook_usage.csv", "state_correlation.png", "state_correlation.csv",
-                 "state_probe.csv"):
+                 "state_probe.csv", "q_values.png", "q_values.csv"):
         assert (tmp_path / name).is_file(), name
     usage = np.loadtxt(tmp_path / "codebook_usage.csv", delimiter=",", skiprows=1)[:, 1:]
     assert usage.shape == (12, 12) and np.allclose(usage.sum(1), 1.0, atol=1e-3)
@@ -35,6 +35,35 @@ def test_analysis_outputs(tmp_path):
     assert corr.shape == (12, data["states"].shape[1]) and np.all(np.abs(corr) <= 1 + 1e-6)
     assert summary["frames"] == 30 and summary["psnr_db"] > 0
     assert len(summary["state_probe_r2_associated_stack"]) == data["states"].shape[1]
+    rows = np.genfromtxt(tmp_path / "q_values.csv", delimiter=",", names=True)
+    assert len(rows) == 30 and len(summary["q_spread_over_actions"]) == 1
+    # Within an episode the returns obey G_t = r_t + discount * G_{t+1}.
+    same = rows["episode"][1:] == rows["episode"][:-1]
+    g = rows["reward"][:-1] + 0.99 * rows["discounted_return"][1:]
+    assert np.allclose(g[same], rows["discounted_return"][:-1][same], atol=1e-3)
+
+
+def test_discounted_returns_hand_worked():
+    rewards = np.array([1.0, 1.0, 1.0, 2.0, 2.0])
+    episodes = np.array([0, 0, 0, 1, 1])
+    ends = np.array(["", "", "truncated", "", "terminated"])
+    g = discounted_returns(rewards, episodes, ends, 0.5, tail_values=np.array([10.0, 99.0]))
+    # Episode 0 ends by the time limit: its tail value 10 bootstraps (1 + 0.5 * 10 = 6);
+    # episode 1 terminates: its tail value is ignored.
+    assert np.allclose(g, [3.0, 4.0, 6.0, 3.0, 2.0])
+
+
+def test_action_sweep_agrees_with_the_value_of_the_action_taken():
+    env = make_env("cartpole-balance", image_size=32, action_repeat=50)
+    torch.manual_seed(0)
+    agent = make("alda", env.observation_space.shape, 1,
+                 {"hidden_dim": 32, "embedding_size": 32}).eval()
+    data = collect(agent, env, frames=25)
+    assert data["tail_stacks"].shape == (2, 9, 32, 32)  # one finished episode, one partial
+    data["actions"][:] = 0.5  # a value on the 21-point grid (index 15)
+    out = critic_diagnostics(agent, data)
+    assert out["grid"][15] == 0.5 and out["sweep"].shape == (1, 25, 21)
+    assert np.allclose(out["sweep"][0, :, 15], out["q"], atol=1e-5)
 
 
 def test_state_probe_reads_linear_state_and_not_noise():
