@@ -6,6 +6,7 @@ transition."""
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import platform
@@ -18,6 +19,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from alda.agents import make
 from alda.envs.bench import cpu_model
+from alda.networks import conv_layers, run_in_channels_last
 from alda.replay import ReplayBuffer
 
 OBS = (9, 64, 64)
@@ -68,6 +70,98 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
             _sync(device)
             times[name].append((time.perf_counter() - t0) / 2)
     return {name: (1000 * float(np.median(times[name])), flops[name] / 1e9) for name in variants}
+
+
+def record_conv_calls(agent: Any, batch: Any, step: int = 0) -> list[dict[str, Any]]:
+    """Every convolution call of one update: layer name (the target encoder's layers under
+    their online names, as `channels_last_layers` applies to both), input shape and
+    dtype, whether it ran with gradient, and whether its input needed one."""
+    calls: list[dict[str, Any]] = []
+    handles = []
+    named = [*agent.conv_layers().items(),
+             *((f"encoder.{n}", m) for n, m in conv_layers(agent.encoder_target).items())]
+    for name, module in named:
+        def hook(mod, args, name=name):
+            x = args[0]
+            calls.append({"name": name, "shape": tuple(x.shape), "dtype": x.dtype,
+                          "grad": torch.is_grad_enabled() and any(
+                              p.requires_grad for p in mod.parameters()),
+                          "input_grad": x.requires_grad,
+                          "autocast": torch.is_autocast_enabled(x.device.type)})
+        handles.append(module.register_forward_pre_hook(hook))
+    try:
+        agent.update(batch, step)
+    finally:
+        for h in handles:
+            h.remove()
+    return calls
+
+
+def _time_conv_calls(module: torch.nn.Module, calls: list[dict[str, Any]],
+                     device: torch.device) -> float:
+    """Seconds for `module` to run `calls` once: forward, and backward where the update
+    needs it (random inputs and output gradients of the recorded shapes)."""
+    total = 0.0
+    for c in calls:
+        x = torch.rand(c["shape"], device=device).to(c["dtype"])
+        x.requires_grad_(c["input_grad"])
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=c["autocast"]):
+            _sync(device)
+            t0 = time.perf_counter()
+            with torch.set_grad_enabled(c["grad"]):
+                y = module(x)
+            if c["grad"]:
+                y.backward(torch.ones_like(y))
+            _sync(device)
+        total += time.perf_counter() - t0
+        module.zero_grad(set_to_none=True)
+    return total
+
+
+def tune_layers(precision: str = "fp32", batch_size: int = 128, action_dim: int = 6,
+                repeats: int = 5, device: torch.device | None = None,
+                min_gain: float = 0.05) -> dict[str, Any]:
+    """Time each encoder/decoder convolution as one update uses it, in NCHW and in
+    channels-last (input converted in, output back), interleaved, median of `repeats`.
+    Recommends the layers at least `min_gain` faster in channels-last: the value for
+    `agent.channels_last_layers` on this machine and precision."""
+    device = device or torch.device("cpu")
+    buf = _filled_replay(action_dim, n=max(300, batch_size + 50))
+    torch.manual_seed(0)
+    agent = make("alda", OBS, action_dim, {"precision": precision}).to(device)
+    batch = buf.sample(batch_size)
+    agent.update(batch, 0)  # warm-up
+    calls = record_conv_calls(agent, buf.sample(batch_size), 1)
+    layers: dict[str, Any] = {}
+    for name, module in agent.conv_layers().items():
+        mine = [c for c in calls if c["name"] == name]
+        nchw = copy.deepcopy(module)
+        nhwc = copy.deepcopy(module)
+        run_in_channels_last(nhwc)
+        times: dict[str, list[float]] = {"nchw": [], "channels_last": []}
+        for m in (nchw, nhwc):
+            _time_conv_calls(m, mine, device)  # warm-up (oneDNN primitive creation)
+        for _ in range(repeats):
+            for layout, m in (("nchw", nchw), ("channels_last", nhwc)):
+                times[layout].append(_time_conv_calls(m, mine, device))
+        layers[name] = {k: 1000 * float(np.median(v)) for k, v in times.items()}
+        layers[name]["calls"] = len(mine)
+    chosen = [n for n, v in layers.items() if v["channels_last"] < (1 - min_gain) * v["nchw"]]
+    return {"precision": precision, "batch_size": batch_size, "layers": layers,
+            "channels_last_layers": chosen,
+            "override": "agent.channels_last_layers=[" + ",".join(chosen) + "]"}
+
+
+def format_tuning(r: dict[str, Any]) -> str:
+    lines = [f"conv layers, {r['precision']}, batch {r['batch_size']}: ms per update "
+             "(forward, and backward where needed)",
+             "| layer | calls | NCHW | channels-last | |", "|---|---|---|---|---|"]
+    for name, v in r["layers"].items():
+        mark = "channels-last" if name in r["channels_last_layers"] else ""
+        lines.append(f"| {name} | {v['calls']} | {v['nchw']:.1f} | {v['channels_last']:.1f} "
+                     f"| {mark} |")
+    lines.append(f"use: {r['override']}")
+    return "\n".join(lines)
 
 
 def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 2048) -> float:
@@ -175,6 +269,13 @@ def format_table(r: dict[str, Any]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.tune_layers:
+        device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        out = [tune_layers(p, args.batch_size, args.action_dim, 3 if args.quick else 5, device)
+               for p in ("fp32", "bf16")]
+        print(json.dumps(out, indent=2) if args.json
+              else "\n\n".join(format_tuning(r) for r in out))
+        return 0
     r = run(batch_size=args.batch_size, action_dim=args.action_dim, repeats=args.repeats,
             quick=args.quick, compile_mode=args.compile)
     print(json.dumps(r, indent=2) if args.json else format_table(r))

@@ -197,6 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--compile", default="off", choices=["off", "default", "reduce-overhead"],
                    help="also time torch.compile'd variants (reduce-overhead: CUDA graphs)")
+    p.add_argument("--tune-layers", action="store_true",
+                   help="time each conv layer in NCHW and channels-last (fp32 and bf16) and "
+                   "print the agent.channels_last_layers value that suits this machine")
     p.set_defaults(func=_bench)
 
     from alda.envs.cli import add_envs_parser

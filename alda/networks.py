@@ -76,6 +76,34 @@ class GroupNorm(nn.GroupNorm):
 
 
 
+def conv_layers(model: nn.Module) -> dict[str, nn.Module]:
+    """The 2D convolutions and transposed convolutions of `model`, by module name."""
+    return {name: m for name, m in model.named_modules()
+            if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d))}
+
+
+def _input_channels_last(module: nn.Module, args: tuple) -> tuple:
+    return (args[0].contiguous(memory_format=torch.channels_last),)
+
+
+def _output_nchw(module: nn.Module, args: tuple, output: torch.Tensor) -> torch.Tensor:
+    return output.contiguous()
+
+
+def run_in_channels_last(conv: nn.Module) -> None:
+    """Run one convolution in channels-last inside an NCHW network: its weight is stored
+    NHWC, its input is converted on the way in and its output back to NCHW.
+
+    On CPU some convolutions are much faster in channels-last (oneDNN computes NHWC
+    directly; PyTorch sends a float32 NCHW transposed convolution to a slow non-oneDNN
+    kernel), while GroupNorm is slow on channels-last input, so the whole network in
+    channels-last can be slower than NCHW. Same values, different memory layout;
+    `alda bench --tune-layers` measures which layers gain."""
+    conv.weight.data = conv.weight.data.contiguous(memory_format=torch.channels_last)
+    conv.register_forward_pre_hook(_input_channels_last)
+    conv.register_forward_hook(_output_nchw)
+
+
 class Encoder(nn.Module):
     """f_theta: one 3x64x64 image in [0, 1] -> `num_latents` continuous latents."""
 

@@ -304,6 +304,34 @@ def test_channels_last_matches_fp32_losses():
         assert m_cl[k] == pytest.approx(m_ref[k], rel=1e-4, abs=1e-5), k
 
 
+def test_channels_last_layers_match_fp32_and_run_in_channels_last():
+    from alda.agents.sac_alda import CONV_LAYER_NAMES
+
+    ref, mixed = paired_agents({"channels_last_layers": list(CONV_LAYER_NAMES)})
+    assert list(mixed.conv_layers()) == list(CONV_LAYER_NAMES)
+    seen = []  # (layer input channels-last?, output back in NCHW?) of every conv call
+    for m in [*mixed.conv_layers().values(), mixed.encoder_target.convs[0]]:
+        m.register_forward_hook(lambda mod, args, out: seen.append(
+            (args[0].is_contiguous(memory_format=torch.channels_last), out.is_contiguous())))
+    batch = random_batch(b=8)
+    for step in range(2):
+        m_ref, m_mixed = paired_updates(ref, mixed, batch, step)
+        for k in m_ref:  # only the memory layout differs
+            assert m_mixed[k] == pytest.approx(m_ref[k], rel=1e-4, abs=1e-5), (step, k)
+    # Hooks registered later run after the layer's own: the input was NHWC, and the
+    # output handed on is NCHW again (the target encoder's copy included).
+    assert seen and all(cl for cl, _ in seen) and all(nchw for _, nchw in seen)
+    assert mixed.decoder.deconvs[12].weight.is_contiguous(memory_format=torch.channels_last)
+    assert ref.state_dict().keys() == mixed.state_dict().keys()
+
+
+def test_unknown_channels_last_layer_is_one_clear_error():
+    from alda.errors import AldaError
+
+    with pytest.raises(AldaError, match="accepted: encoder.convs.0"):
+        make("alda", OBS, 2, {"channels_last_layers": ["encoder.conv.0"]})
+
+
 def test_torch_compile_matches_eager_and_keeps_the_state_dict():
     ref, fast = paired_agents({"compile": "default"})
     batch = random_batch(b=4)

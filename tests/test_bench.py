@@ -17,3 +17,23 @@ def test_time_updates_counts_more_flops_for_the_straightforward_computation():
     # encodes obs and next obs stacks (6 online, +3 for the actor on every other update)
     # plus the same 3 target frames: strictly more work, never the same count.
     assert slow_gflop > 1.1 * fast_gflop
+
+
+def test_tune_layers_times_every_conv_call_of_an_update_and_recommends_valid_layers():
+    from alda.agents import make
+    from alda.agents.sac_alda import CONV_LAYER_NAMES
+    from alda.bench import tune_layers
+    from alda.config import parse_overrides
+
+    r = tune_layers("fp32", batch_size=2, action_dim=2, repeats=1)
+    assert list(r["layers"]) == list(CONV_LAYER_NAMES)
+    # Encoder layers run three times per update (online stack frames without gradient,
+    # the newest frame with it, the target's next stack); decoder layers once.
+    for name, v in r["layers"].items():
+        assert v["calls"] == (3 if name.startswith("encoder") else 1), name
+        assert v["nchw"] > 0 and v["channels_last"] > 0
+    assert set(r["channels_last_layers"]) <= set(CONV_LAYER_NAMES)
+    # The printed override is accepted as it is.
+    [(key, value)] = parse_overrides([r["override"]], ["channels_last_layers"])
+    assert key == "agent.channels_last_layers" and value == r["channels_last_layers"]
+    make("alda", (9, 64, 64), 2, {"channels_last_layers": value})

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -41,10 +41,17 @@ from alda.networks import (
     Encoder,
     HistoryEncoder,
     Projection,
+    conv_layers,
     fold_frames,
+    run_in_channels_last,
     unfold_latents,
     weight_init,
 )
+
+# SACALDA.conv_layers() names: four conv blocks (conv, norm, GELU) in the encoder; four
+# transposed-conv blocks and the output layer in the decoder.
+CONV_LAYER_NAMES = (*(f"encoder.convs.{3 * i}" for i in range(4)),
+                    *(f"decoder.deconvs.{3 * i}" for i in range(5)))
 
 
 @dataclass
@@ -80,6 +87,10 @@ class ALDAConfig:
     reuse_encoder_pass: bool = True
     precision: Literal["fp32", "bf16"] = "fp32"
     channels_last: bool = False
+    # Conv layers run in channels-last inside the NCHW encoder/decoder, by module name
+    # ("encoder.convs.0", "decoder.deconvs.9", ...); `alda bench --tune-layers` says which
+    # gain on a machine. Ignored when channels_last is on (everything is NHWC then).
+    channels_last_layers: list[str] = field(default_factory=list)
     # torch.compile of the encoder/decoder stacks in update(): "off", "default", or
     # "reduce-overhead" (adds CUDA graphs on a GPU). The first updates pay the compilation.
     compile: Literal["off", "default", "reduce-overhead"] = "off"
@@ -100,6 +111,10 @@ class ALDAConfig:
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"impossible value for agent.{bad[0]}: {getattr(self, bad[0])}")
+        unknown = [n for n in self.channels_last_layers if n not in CONV_LAYER_NAMES]
+        if unknown:
+            raise ValueError(f"agent.channels_last_layers: unknown layer {unknown[0]!r}; "
+                             f"accepted: {', '.join(CONV_LAYER_NAMES)}")
 
 
 def soft_td_target(reward: torch.Tensor, not_done: torch.Tensor, discount: float,
@@ -147,6 +162,10 @@ class SACALDA(Agent):
         if c.channels_last:  # conv weights in NHWC too, so oneDNN/cuDNN need no reorders
             self.encoder.to(memory_format=torch.channels_last)
             self.decoder.to(memory_format=torch.channels_last)
+        else:
+            convs = self.conv_layers()
+            for name in c.channels_last_layers:
+                run_in_channels_last(convs[name])
 
         # Targets: the critic's Qs (tau 0.01) and the critic's whole encoder path
         # (encoder, latent model, history encoder, critic projection; tau 0.05).
@@ -180,6 +199,11 @@ class SACALDA(Agent):
         self._compiled: dict[int, torch.nn.Module] = {}
 
     # ------------------------------------------------------------------ helpers
+    def conv_layers(self) -> dict[str, torch.nn.Module]:
+        """The online encoder's and decoder's convolutions, by name ("encoder.convs.0")."""
+        return {f"{part}.{name}": m for part in ("encoder", "decoder")
+                for name, m in conv_layers(getattr(self, part)).items()}
+
     def _targets(self) -> tuple[torch.nn.Module, ...]:
         return (self.encoder_target, self.latent_target, self.history_encoder_target,
                 self.critic_projection_target, self.critic_target)
