@@ -204,17 +204,25 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device
 
 
 def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: bool = False,
-        env_steps: int = 200, task: str = "walker-walk", compile_mode: str = "off"
-        ) -> dict[str, Any]:
+        env_steps: int = 200, task: str = "walker-walk", compile_mode: str = "off",
+        tune: bool = False) -> dict[str, Any]:
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     buf = _filled_replay(action_dim)
     repeats = 2 if quick else repeats
     results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {}}
-    variants = {
+    variants: dict[str, dict[str, Any]] = {
         "fp32": {},
         "bf16": {"precision": "bf16"},
         "fp32_straightforward": {"reuse_encoder_pass": False},
     }
+    if tune:  # per-layer memory format, measured here, then timed with the others
+        results["layer_tuning"] = {}
+        for precision in ("fp32", "bf16"):
+            r = tune_layers(precision, batch_size, action_dim, 3 if quick else 5, device)
+            results["layer_tuning"][precision] = r
+            if r["channels_last_layers"]:
+                variants[f"{precision}_tuned_layers"] = {
+                    "precision": precision, "channels_last_layers": r["channels_last_layers"]}
     if compile_mode != "off":  # compilation takes minutes on a small CPU: opt-in
         variants[f"fp32_compile_{compile_mode}"] = {"compile": compile_mode}
         variants[f"bf16_compile_{compile_mode}"] = {"precision": "bf16", "compile": compile_mode}
@@ -247,7 +255,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
 
 def format_table(r: dict[str, Any]) -> str:
     m = r["machine"]
-    lines = [f"alda bench on {m['gpu'] or m['cpu']} ({m['cores']} cores, torch {m['torch']})",
+    lines = [format_tuning(t) + "\n" for t in r.get("layer_tuning", {}).values()]
+    lines += [f"alda bench on {m['gpu'] or m['cpu']} ({m['cores']} cores, torch {m['torch']})",
              f"update, batch {r['config']['batch_size']}, |A|={r['config']['action_dim']}:",
              "| variant | ms/update | updates/s | GFLOP/update | GFLOP/s |",
              "|---|---|---|---|---|"]
@@ -269,14 +278,7 @@ def format_table(r: dict[str, Any]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.tune_layers:
-        device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-        out = [tune_layers(p, args.batch_size, args.action_dim, 3 if args.quick else 5, device)
-               for p in ("fp32", "bf16")]
-        print(json.dumps(out, indent=2) if args.json
-              else "\n\n".join(format_tuning(r) for r in out))
-        return 0
     r = run(batch_size=args.batch_size, action_dim=args.action_dim, repeats=args.repeats,
-            quick=args.quick, compile_mode=args.compile)
+            quick=args.quick, compile_mode=args.compile, tune=args.tune_layers)
     print(json.dumps(r, indent=2) if args.json else format_table(r))
     return 0

@@ -198,8 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compile", default="off", choices=["off", "default", "reduce-overhead"],
                    help="also time torch.compile'd variants (reduce-overhead: CUDA graphs)")
     p.add_argument("--tune-layers", action="store_true",
-                   help="time each conv layer in NCHW and channels-last (fp32 and bf16) and "
-                   "print the agent.channels_last_layers value that suits this machine")
+                   help="first time each conv layer in NCHW and channels-last (fp32, bf16), "
+                   "print the agent.channels_last_layers value that suits this machine, "
+                   "and time the update with it too")
     p.set_defaults(func=_bench)
 
     from alda.envs.cli import add_envs_parser
