@@ -120,18 +120,18 @@ def _time_conv_calls(module: torch.nn.Module, calls: list[dict[str, Any]],
 
 def tune_layers(precision: str = "fp32", batch_size: int = 128, action_dim: int = 6,
                 repeats: int = 5, device: torch.device | None = None,
-                min_gain: float = 0.05) -> dict[str, Any]:
+                min_gain: float = 0.05, buf: ReplayBuffer | None = None) -> dict[str, Any]:
     """Time each encoder/decoder convolution as one update uses it, in NCHW and in
     channels-last (input converted in, output back), interleaved, median of `repeats`.
     Recommends the layers at least `min_gain` faster in channels-last: the value for
-    `agent.channels_last_layers` on this machine and precision."""
+    `agent.channels_last_layers` on this machine and precision. `buf`: a filled replay
+    to sample the recorded update's batch from (one is made when not given)."""
     device = device or torch.device("cpu")
-    buf = _filled_replay(action_dim, n=max(300, batch_size + 50))
+    buf = buf or _filled_replay(action_dim, n=max(300, batch_size + 50))
     torch.manual_seed(0)
     agent = make("alda", OBS, action_dim, {"precision": precision}).to(device)
-    batch = buf.sample(batch_size)
-    agent.update(batch, 0)  # warm-up
-    calls = record_conv_calls(agent, buf.sample(batch_size), 1)
+    # The recorded update only gives the calls' shapes; the timing below warms up itself.
+    calls = record_conv_calls(agent, buf.sample(batch_size))
     layers: dict[str, Any] = {}
     for name, module in agent.conv_layers().items():
         mine = [c for c in calls if c["name"] == name]
@@ -218,7 +218,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     if tune:  # per-layer memory format, measured here, then timed with the others
         results["layer_tuning"] = {}
         for precision in ("fp32", "bf16"):
-            r = tune_layers(precision, batch_size, action_dim, 3 if quick else 5, device)
+            r = tune_layers(precision, batch_size, action_dim, 3 if quick else 5, device,
+                            buf=buf)
             results["layer_tuning"][precision] = r
             if r["channels_last_layers"]:
                 variants[f"{precision}_tuned_layers"] = {
