@@ -41,35 +41,87 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
+def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.device
+             ) -> tuple[Any, float]:
+    """An agent warmed up on `batches` and its GFLOP per update (counted over two)."""
+    torch.manual_seed(0)
+    agent = make("alda", OBS, action_dim, cfg).to(device)
+    for s in range(2):  # warm-up (allocator, oneDNN kernels, compilation)
+        agent.update(batches[s], s)
+    with FlopCounterMode(display=False) as counter:
+        agent.update(batches[0], 0)
+        agent.update(batches[1], 1)
+    return agent, counter.get_total_flops() / 2 / 1e9
+
+
+def _update_pair(agent: Any, batches: list, r: int, device: torch.device) -> float:
+    """Seconds per update over round r's pair (one update with the actor step, one without)."""
+    _sync(device)
+    t0 = time.perf_counter()
+    agent.update(batches[r % 4], 2 * r)
+    agent.update(batches[(r + 1) % 4], 2 * r + 1)
+    _sync(device)
+    return (time.perf_counter() - t0) / 2
+
+
+def _child_main(conn: Any, cfg: dict[str, Any], batch_size: int, action_dim: int,
+                device: str) -> None:
+    """A variant timed in its own fresh process, which keeps glibc's default allocator
+    (it never calls tune_allocator): what the authors' release runs with. It times one
+    pair of updates whenever the parent asks, so it is interleaved with the others while
+    the parent waits."""
+    from alda.runtime import allocator_state
+
+    dev = torch.device(device)
+    buf = _filled_replay(action_dim)
+    batches = [buf.sample(batch_size) for _ in range(4)]
+    agent, gflop = _prepare(cfg, batches, action_dim, dev)
+    conn.send((gflop, allocator_state()))
+    while (r := conn.recv()) is not None:
+        conn.send(_update_pair(agent, batches, r, dev))
+
+
 def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_dim: int,
-                 repeats: int, device: torch.device, buf: ReplayBuffer
+                 repeats: int, device: torch.device, buf: ReplayBuffer,
+                 default_allocator: dict[str, dict[str, Any]] | None = None
                  ) -> dict[str, tuple[float, float]]:
     """{variant: (median ms per update, GFLOP per update)}.
 
     The variants are timed interleaved, one pair of updates (one with the actor step, one
     without) each per round, so a slow spell of a shared machine hits them all alike and
-    the ratios between them stay meaningful."""
+    the ratios between them stay meaningful. `default_allocator` variants each run in a
+    spawned process with the platform's default allocator settings (this process may
+    have tuned its own, see alda/runtime.py), interleaved the same way."""
+    import multiprocessing as mp
+
     batches = [buf.sample(batch_size) for _ in range(4)]
     agents, flops = {}, {}
     for name, cfg in variants.items():
-        torch.manual_seed(0)
-        agent = make("alda", OBS, action_dim, cfg).to(device)
-        for s in range(2):  # warm-up (allocator, oneDNN kernels, compilation)
-            agent.update(batches[s], s)
-        with FlopCounterMode(display=False) as counter:
-            agent.update(batches[0], 0)
-            agent.update(batches[1], 1)
-        agents[name], flops[name] = agent, counter.get_total_flops() / 2
-    times: dict[str, list[float]] = {name: [] for name in variants}
-    for r in range(repeats):
-        for name, agent in agents.items():
-            _sync(device)
-            t0 = time.perf_counter()
-            agent.update(batches[r % 4], 2 * r)
-            agent.update(batches[(r + 1) % 4], 2 * r + 1)
-            _sync(device)
-            times[name].append((time.perf_counter() - t0) / 2)
-    return {name: (1000 * float(np.median(times[name])), flops[name] / 1e9) for name in variants}
+        agents[name], flops[name] = _prepare(cfg, batches, action_dim, device)
+    children = {}
+    ctx = mp.get_context("spawn")
+    try:
+        for name, cfg in (default_allocator or {}).items():
+            conn, child_conn = ctx.Pipe()
+            proc = ctx.Process(target=_child_main, daemon=True,
+                               args=(child_conn, cfg, batch_size, action_dim, str(device)))
+            proc.start()
+            flops[name], state = conn.recv()
+            if state != "default":
+                raise RuntimeError(f"bench variant {name}: child allocator is {state}")
+            children[name] = (conn, proc)
+        times: dict[str, list[float]] = {name: [] for name in flops}
+        for r in range(repeats):
+            for name, agent in agents.items():
+                times[name].append(_update_pair(agent, batches, r, device))
+            for name, (conn, _) in children.items():  # this process idles meanwhile
+                conn.send(r)
+                times[name].append(conn.recv())
+    finally:
+        for conn, proc in children.values():
+            conn.send(None)
+            proc.join(timeout=30)
+    return {name: (1000 * float(np.median(t)), flops[name]) for name, t in times.items()}
 
 
 def record_conv_calls(agent: Any, batch: Any, step: int = 0) -> list[dict[str, Any]]:
@@ -206,6 +258,9 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device
 def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: bool = False,
         env_steps: int = 200, task: str = "walker-walk", compile_mode: str = "off",
         tune: bool = False) -> dict[str, Any]:
+    from alda.runtime import allocator_state, tune_allocator
+
+    tune_allocator()  # as every alda command runs; the release-like baseline does not
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     buf = _filled_replay(action_dim)
     repeats = 2 if quick else repeats
@@ -227,8 +282,10 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     if compile_mode != "off":  # compilation takes minutes on a small CPU: opt-in
         variants[f"fp32_compile_{compile_mode}"] = {"compile": compile_mode}
         variants[f"bf16_compile_{compile_mode}"] = {"precision": "bf16", "compile": compile_mode}
+    # The authors' release: separate passes, and the allocator's default settings.
+    release = {"release_like": {"reuse_encoder_pass": False}}
     for name, (ms, gflop) in time_updates(variants, batch_size, action_dim, repeats, device,
-                                          buf).items():
+                                          buf, default_allocator=release).items():
         results["update_ms"][name] = ms
         results["gflop_per_update"][name] = gflop
         results["gflops_achieved"][name] = gflop / (ms / 1000)
@@ -238,9 +295,13 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     # The floor: this update's counted FLOPs (the unique frames only) at matmul speed.
     results["floor_ms"] = {"fp32": 1000 * results["gflop_per_update"]["fp32"] / peak32,
                            "bf16": 1000 * results["gflop_per_update"]["bf16"] / peak16}
+    ms = results["update_ms"]
     results["speedup_vs_straightforward"] = {
-        k: results["update_ms"]["fp32_straightforward"] / ms
-        for k, ms in results["update_ms"].items() if k != "fp32_straightforward"}
+        k: ms["fp32_straightforward"] / v for k, v in ms.items()
+        if k not in ("fp32_straightforward", "release_like")}
+    results["speedup_vs_release_like"] = {
+        k: ms["release_like"] / v for k, v in ms.items() if k != "release_like"}
+    results["allocator"] = {"this_process": allocator_state(), "release_like": "default"}
     results["replay_bytes_per_transition"] = ReplayBuffer(
         1000, (3, 64, 64), action_dim, 3).bytes_per_transition()
     suites = ["train", "color_hard", "distracting_cs"]
@@ -264,9 +325,12 @@ def format_table(r: dict[str, Any]) -> str:
     for k, ms in r["update_ms"].items():
         lines.append(f"| {k} | {ms:.1f} | {1000 / ms:.2f} | "
                      f"{r['gflop_per_update'][k]:.1f} | {r['gflops_achieved'][k]:.1f} |")
-    s = r["speedup_vs_straightforward"]
-    lines.append("speed-up over the straightforward computation: "
-                 + ", ".join(f"{k} {v:.2f}x" for k, v in s.items()))
+    lines.append(f"allocator: {r['allocator']['this_process']} here; release_like runs the "
+                 "straightforward computation in a fresh process with the default allocator")
+    for key, what in (("speedup_vs_straightforward", "the straightforward computation"),
+                      ("speedup_vs_release_like", "release_like")):
+        lines.append(f"speed-up over {what}: "
+                     + ", ".join(f"{k} {v:.2f}x" for k, v in r[key].items()))
     f, p = r["floor_ms"], r["matmul_gflops"]
     lines.append(f"floor (counted FLOPs at large-matmul speed {p['fp32']:.0f} / {p['bf16']:.0f} "
                  f"GFLOP/s): fp32 {f['fp32']:.0f} ms, bf16 {f['bf16']:.0f} ms")

@@ -212,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from alda.runtime import tune_allocator
+
+    tune_allocator()  # keeps freed activations in the process (see alda/runtime.py)
     try:
         return int(args.func(args) or 0)
     except AldaError as exc:

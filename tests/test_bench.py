@@ -37,3 +37,18 @@ def test_tune_layers_times_every_conv_call_of_an_update_and_recommends_valid_lay
     [(key, value)] = parse_overrides([r["override"]], ["channels_last_layers"])
     assert key == "agent.channels_last_layers" and value == r["channels_last_layers"]
     make("alda", (9, 64, 64), 2, {"channels_last_layers": value})
+
+
+def test_release_like_variant_runs_the_same_update_in_a_default_allocator_process():
+    from alda.runtime import tune_allocator
+
+    tune_allocator()
+    buf = _filled_replay(action_dim=2, n=300)
+    sf = {"reuse_encoder_pass": False}
+    out = time_updates({"straightforward": sf}, batch_size=2, action_dim=2, repeats=2,
+                       device=torch.device("cpu"), buf=buf, default_allocator={"release": sf})
+    assert set(out) == {"straightforward", "release"}
+    # The child (it checks its allocator is at the defaults, or raises) counts exactly the
+    # FLOPs of the same computation here: same update, another process.
+    assert out["release"][0] > 0
+    assert out["release"][1] == out["straightforward"][1]
