@@ -54,14 +54,27 @@ def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.
     return agent, counter.get_total_flops() / 2 / 1e9
 
 
-def _update_pair(agent: Any, batches: list, r: int, device: torch.device) -> float:
-    """Seconds per update over round r's pair (one update with the actor step, one without)."""
+def _faults() -> tuple[int, int]:
+    """(minor, major) page faults of this process so far."""
+    import resource
+
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_minflt, u.ru_majflt
+
+
+def _update_pair(agent: Any, batches: list, r: int, device: torch.device
+                 ) -> tuple[float, float, float]:
+    """Seconds, minor and major page faults per update over round r's pair (one update
+    with the actor step, one without)."""
     _sync(device)
+    f0 = _faults()
     t0 = time.perf_counter()
     agent.update(batches[r % 4], 2 * r)
     agent.update(batches[(r + 1) % 4], 2 * r + 1)
     _sync(device)
-    return (time.perf_counter() - t0) / 2
+    dt = time.perf_counter() - t0
+    f1 = _faults()
+    return dt / 2, (f1[0] - f0[0]) / 2, (f1[1] - f0[1]) / 2
 
 
 def _child_main(conn: Any, cfg: dict[str, Any], batch_size: int, action_dim: int,
@@ -84,8 +97,8 @@ def _child_main(conn: Any, cfg: dict[str, Any], batch_size: int, action_dim: int
 def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_dim: int,
                  repeats: int, device: torch.device, buf: ReplayBuffer,
                  default_allocator: dict[str, dict[str, Any]] | None = None
-                 ) -> dict[str, tuple[float, float]]:
-    """{variant: (median ms per update, GFLOP per update)}.
+                 ) -> dict[str, tuple[float, float, float]]:
+    """{variant: (median ms per update, GFLOP per update, median page faults per update)}.
 
     The variants are timed interleaved, one pair of updates (one with the actor step, one
     without) each per round, so a slow spell of a shared machine hits them all alike and
@@ -121,7 +134,8 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
         for conn, proc in children.values():
             conn.send(None)
             proc.join(timeout=30)
-    return {name: (1000 * float(np.median(t)), flops[name]) for name, t in times.items()}
+    return {name: (1000 * float(np.median([x[0] for x in t])), flops[name],
+                   float(np.median([x[1] + x[2] for x in t]))) for name, t in times.items()}
 
 
 def record_conv_calls(agent: Any, batch: Any, step: int = 0) -> list[dict[str, Any]]:
@@ -264,7 +278,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     buf = _filled_replay(action_dim)
     repeats = 2 if quick else repeats
-    results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {}}
+    results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {},
+                               "page_faults_per_update": {}}
     variants: dict[str, dict[str, Any]] = {
         "fp32": {},
         "bf16": {"precision": "bf16"},
@@ -282,11 +297,14 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     if compile_mode != "off":  # compilation takes minutes on a small CPU: opt-in
         variants[f"fp32_compile_{compile_mode}"] = {"compile": compile_mode}
         variants[f"bf16_compile_{compile_mode}"] = {"precision": "bf16", "compile": compile_mode}
-    # The authors' release: separate passes, and the allocator's default settings.
-    release = {"release_like": {"reuse_encoder_pass": False}}
-    for name, (ms, gflop) in time_updates(variants, batch_size, action_dim, repeats, device,
-                                          buf, default_allocator=release).items():
+    # The authors' release: separate passes, and the allocator's default settings; and
+    # the fast path with those settings, to tell the two gains apart.
+    default = {"release_like": {"reuse_encoder_pass": False}, "fp32_default_allocator": {}}
+    for name, (ms, gflop, faults) in time_updates(variants, batch_size, action_dim, repeats,
+                                                  device, buf,
+                                                  default_allocator=default).items():
         results["update_ms"][name] = ms
+        results["page_faults_per_update"][name] = faults
         results["gflop_per_update"][name] = gflop
         results["gflops_achieved"][name] = gflop / (ms / 1000)
     peak32 = matmul_gflops(torch.float32, device)
@@ -297,11 +315,12 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
                            "bf16": 1000 * results["gflop_per_update"]["bf16"] / peak16}
     ms = results["update_ms"]
     results["speedup_vs_straightforward"] = {
-        k: ms["fp32_straightforward"] / v for k, v in ms.items()
-        if k not in ("fp32_straightforward", "release_like")}
+        k: ms["fp32_straightforward"] / v for k, v in ms.items() if k in variants
+        and k != "fp32_straightforward"}
     results["speedup_vs_release_like"] = {
         k: ms["release_like"] / v for k, v in ms.items() if k != "release_like"}
-    results["allocator"] = {"this_process": allocator_state(), "release_like": "default"}
+    results["allocator"] = {"this_process": allocator_state(),
+                            **{k: "default" for k in default}}
     results["replay_bytes_per_transition"] = ReplayBuffer(
         1000, (3, 64, 64), action_dim, 3).bytes_per_transition()
     suites = ["train", "color_hard", "distracting_cs"]
@@ -320,13 +339,15 @@ def format_table(r: dict[str, Any]) -> str:
     lines = [format_tuning(t) + "\n" for t in r.get("layer_tuning", {}).values()]
     lines += [f"alda bench on {m['gpu'] or m['cpu']} ({m['cores']} cores, torch {m['torch']})",
              f"update, batch {r['config']['batch_size']}, |A|={r['config']['action_dim']}:",
-             "| variant | ms/update | updates/s | GFLOP/update | GFLOP/s |",
-             "|---|---|---|---|---|"]
+             "| variant | ms/update | updates/s | GFLOP/update | GFLOP/s | page faults/update |",
+             "|---|---|---|---|---|---|"]
     for k, ms in r["update_ms"].items():
         lines.append(f"| {k} | {ms:.1f} | {1000 / ms:.2f} | "
-                     f"{r['gflop_per_update'][k]:.1f} | {r['gflops_achieved'][k]:.1f} |")
-    lines.append(f"allocator: {r['allocator']['this_process']} here; release_like runs the "
-                 "straightforward computation in a fresh process with the default allocator")
+                     f"{r['gflop_per_update'][k]:.1f} | {r['gflops_achieved'][k]:.1f} | "
+                     f"{r['page_faults_per_update'][k]:.0f} |")
+    lines.append(f"allocator: {r['allocator']['this_process']} here; release_like (the "
+                 "straightforward computation) and fp32_default_allocator run in fresh "
+                 "processes with the default allocator")
     for key, what in (("speedup_vs_straightforward", "the straightforward computation"),
                       ("speedup_vs_release_like", "release_like")):
         lines.append(f"speed-up over {what}: "

@@ -11,7 +11,7 @@ def test_time_updates_counts_more_flops_for_the_straightforward_computation():
                        batch_size=2, action_dim=2, repeats=1, device=torch.device("cpu"),
                        buf=buf)
     assert set(out) == {"fast", "straightforward"}
-    (fast_ms, fast_gflop), (slow_ms, slow_gflop) = out["fast"], out["straightforward"]
+    (fast_ms, fast_gflop, _), (slow_ms, slow_gflop, _) = out["fast"], out["straightforward"]
     assert fast_ms > 0 and slow_ms > 0
     # Per sample the fast path encodes 4 online + 3 target frames; the straightforward one
     # encodes obs and next obs stacks (6 online, +3 for the actor on every other update)

@@ -70,3 +70,34 @@ def test_every_alda_command_tunes_the_allocator(monkeypatch, tmp_path):
     assert calls == []
     cli.main(["compare", str(tmp_path / "missing-a"), str(tmp_path / "missing-b")])
     assert calls == [1]
+
+
+# Three updates of a small agent from one seed; prints a digest of every parameter.
+UPDATES = """
+import hashlib, sys, numpy as np, torch
+from alda.runtime import tune_allocator
+if sys.argv[1] == "tune":
+    assert tune_allocator()
+from alda.agents import make
+from alda.replay import ReplayBuffer
+rng = np.random.default_rng(0)
+buf = ReplayBuffer(100, (3, 64, 64), 2, 3, seed=0)
+buf.add_first(rng.integers(0, 256, (9, 64, 64), dtype=np.uint8))
+for i in range(40):
+    buf.add(rng.uniform(-1, 1, 2), float(i % 3), rng.integers(0, 256, (9, 64, 64), dtype=np.uint8), False)
+torch.manual_seed(0)
+agent = make("alda", (9, 64, 64), 2)
+for s in range(3):
+    agent.update(buf.sample(16), s)
+h = hashlib.sha256()
+for p in agent.state_dict().values():
+    h.update(p.detach().contiguous().numpy().tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_tuned_allocator_trains_bit_identically():
+    # The tuning changes where freed memory goes, never a computed value.
+    runs = [subprocess.run([sys.executable, "-c", UPDATES, mode], capture_output=True,
+                           text=True, check=True).stdout.strip() for mode in ("tune", "default")]
+    assert len(runs[0]) == 64 and runs[0] == runs[1]
