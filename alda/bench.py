@@ -43,14 +43,21 @@ def _sync(device: torch.device) -> None:
 
 def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.device
              ) -> tuple[Any, float]:
-    """An agent warmed up on `batches` and its GFLOP per update (counted over two)."""
+    """An agent warmed up on `batches` and its GFLOP per update (counted over two).
+
+    A torch.compile'd variant's FLOPs are counted on an eager twin: counting inside the
+    compiled graphs (the counter hooks every module) left them recompiled slower than
+    before, and the arithmetic is the same."""
+    eager_cfg = {**cfg, "compile": "off"}
     torch.manual_seed(0)
-    agent = make("alda", OBS, action_dim, cfg).to(device)
+    counted = make("alda", OBS, action_dim, eager_cfg).to(device)
+    with FlopCounterMode(display=False) as counter:
+        counted.update(batches[0], 0)
+        counted.update(batches[1], 1)
+    torch.manual_seed(0)
+    agent = counted if eager_cfg == cfg else make("alda", OBS, action_dim, cfg).to(device)
     for s in range(2):  # warm-up (allocator, oneDNN kernels, compilation)
         agent.update(batches[s], s)
-    with FlopCounterMode(display=False) as counter:
-        agent.update(batches[0], 0)
-        agent.update(batches[1], 1)
     return agent, counter.get_total_flops() / 2 / 1e9
 
 
