@@ -84,7 +84,8 @@ rng = np.random.default_rng(0)
 buf = ReplayBuffer(100, (3, 64, 64), 2, 3, seed=0)
 buf.add_first(rng.integers(0, 256, (9, 64, 64), dtype=np.uint8))
 for i in range(40):
-    buf.add(rng.uniform(-1, 1, 2), float(i % 3), rng.integers(0, 256, (9, 64, 64), dtype=np.uint8), False)
+    frame = rng.integers(0, 256, (9, 64, 64), dtype=np.uint8)
+    buf.add(rng.uniform(-1, 1, 2), float(i % 3), frame, False)
 torch.manual_seed(0)
 agent = make("alda", (9, 64, 64), 2)
 for s in range(3):
