@@ -41,6 +41,7 @@ from alda.evaluate import (
 from alda.logger import CSVLog, Progress, TensorBoard, format_duration
 from alda.plots import plot_curves
 from alda.replay import ReplayBuffer
+from alda.runtime import allocator_state
 
 
 class DivergenceError(AldaError):
@@ -147,6 +148,7 @@ class Trainer:
                 "versions": versions(), "host": socket.gethostname(), "cpu": cpu_model(),
                 "cores": torch.get_num_threads(), "device": str(self.device),
                 "cuda": torch.cuda.get_device_name() if self.device.type == "cuda" else None,
+                "allocator": allocator_state(),  # speed only: results are the same
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         (self.run_dir / "meta.json").write_text(json.dumps(meta, indent=2))
 

@@ -2,6 +2,7 @@
 and the run directory's protection."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -41,6 +42,10 @@ def test_tiny_run_writes_a_complete_run_directory(tmp_path):
     for name in ("config.yaml", "meta.json", "train.csv", "eval.csv", "curves.png",
                  "summary.md", "summary.json"):
         assert (run / name).is_file(), name
+    # The run records the allocator setting it ran with (the alda command tunes it).
+    from alda.runtime import allocator_state
+
+    assert json.loads((run / "meta.json").read_text())["allocator"] == allocator_state()
     ckpts = sorted((run / "checkpoints").glob("step_*.pt"))
     assert [p.name for p in ckpts] == ["step_000000040.pt", "step_000000080.pt"]
     state = load_checkpoint(ckpts[-1])
