@@ -295,6 +295,16 @@ def test_bf16_autocast_matches_fp32_losses():
         assert m16[k] == pytest.approx(m32[k], rel=0.05, abs=0.02), k
 
 
+def test_bf16_compiled_matches_fp32_losses():
+    # The fastest setting on CPU (docs/benchmarks.md): compiled bf16 stacks, in which the
+    # custom bf16 GroupNorm runs inside the compiled graphs.
+    fp32, fast = paired_agents({"precision": "bf16", "compile": "default"})
+    m32, m16 = paired_updates(fp32, fast, random_batch(b=8), 0)
+    for k in ("critic_loss", "bce", "actor_loss"):
+        assert m16[k] == pytest.approx(m32[k], rel=0.05, abs=0.02), k
+    assert len(fast._compiled) == 3
+
+
 def test_channels_last_matches_fp32_losses():
     ref, cl = paired_agents({"channels_last": True})
     assert cl.encoder.convs[0].weight.is_contiguous(memory_format=torch.channels_last)
