@@ -139,7 +139,10 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
                 times[name].append(conn.recv())
     finally:
         for conn, proc in children.values():
-            conn.send(None)
+            try:
+                conn.send(None)
+            except OSError:  # the child is gone already: nothing to stop
+                pass
             proc.join(timeout=30)
     return {name: (1000 * float(np.median([x[0] for x in t])), flops[name],
                    float(np.median([x[1] + x[2] for x in t]))) for name, t in times.items()}

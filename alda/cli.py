@@ -214,8 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from alda.runtime import tune_allocator
 
-    tune_allocator()  # keeps freed activations in the process (see alda/runtime.py)
     try:
+        tune_allocator()  # keeps freed activations in the process (see alda/runtime.py)
         return int(args.func(args) or 0)
     except AldaError as exc:
         print(f"alda: error: {exc}", file=sys.stderr)

@@ -5,12 +5,11 @@ glibc's malloc serves every block above its mmap threshold (at most 32 MB) with 
 few MB. An update at the paper's batch allocates and frees activations of 30-50 MB many
 times, so each update page-faults its largest tensors in again, one 4 KB page at a
 time: about 200,000 page faults per float32 update on the project's 2-core VM, a fifth
-of the update's time. Raising both thresholds keeps
-freed memory in the process, where the next update reuses it. Nothing else changes:
-same kernels, same values.
+of the update's time. Raising both thresholds keeps freed memory in the process, where
+the next update reuses it. Nothing else changes: same kernels, same values.
 
-Every `alda` command calls `tune_allocator()` at start; set ALDA_MALLOC=default to keep
-glibc's defaults. Code that uses the agent
+Every `alda` command calls `tune_allocator()` at start; ALDA_MALLOC=default keeps the
+platform's settings (ALDA_MALLOC=tuned, or unset: tune). Code that uses the agent
 outside the CLI can call it itself.
 """
 
@@ -19,6 +18,8 @@ from __future__ import annotations
 import ctypes
 import os
 import platform
+
+from alda.errors import AldaError
 
 # mallopt(3) parameters (malloc.h).
 M_TRIM_THRESHOLD = -1
@@ -38,10 +39,14 @@ def tune_allocator() -> bool:
     """Raise glibc malloc's mmap and trim thresholds for this process (see the module
     docstring). Returns whether the allocator is tuned: False where ALDA_MALLOC=default,
     off glibc (macOS, musl, Windows: their allocators are left alone) or where mallopt
-    refuses. Safe to call more than once."""
+    refuses. Safe to call more than once. An ALDA_MALLOC value other than tuned or
+    default raises AldaError."""
     if _state["tuned"]:
         return True
-    if os.environ.get("ALDA_MALLOC", "tuned") == "default" or not is_glibc():
+    mode = os.environ.get("ALDA_MALLOC", "tuned")
+    if mode not in ("tuned", "default"):
+        raise AldaError(f"ALDA_MALLOC={mode!r} is not a setting; accepted: tuned, default")
+    if mode == "default" or not is_glibc():
         return False
     try:
         libc = ctypes.CDLL("libc.so.6")

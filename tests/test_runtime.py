@@ -102,3 +102,13 @@ def test_tuned_allocator_trains_bit_identically():
     runs = [subprocess.run([sys.executable, "-c", UPDATES, mode], capture_output=True,
                            text=True, check=True).stdout.strip() for mode in ("tune", "default")]
     assert len(runs[0]) == 64 and runs[0] == runs[1]
+
+
+def test_unknown_alda_malloc_value_is_one_clear_error(monkeypatch, capsys):
+    from alda import cli
+
+    monkeypatch.setitem(runtime._state, "tuned", False)
+    monkeypatch.setenv("ALDA_MALLOC", "off")
+    assert cli.main(["compare", "a", "b"]) == 2
+    err = capsys.readouterr().err
+    assert "ALDA_MALLOC='off'" in err and "accepted: tuned, default" in err
