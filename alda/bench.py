@@ -61,18 +61,18 @@ def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.
     return agent, counter.get_total_flops() / 2 / 1e9
 
 
-def _faults() -> tuple[int, int]:
-    """(minor, major) page faults of this process so far."""
+def _faults() -> int:
+    """Page faults (minor and major) of this process so far."""
     import resource
 
     u = resource.getrusage(resource.RUSAGE_SELF)
-    return u.ru_minflt, u.ru_majflt
+    return u.ru_minflt + u.ru_majflt
 
 
 def _update_pair(agent: Any, batches: list, r: int, device: torch.device
-                 ) -> tuple[float, float, float]:
-    """Seconds, minor and major page faults per update over round r's pair (one update
-    with the actor step, one without)."""
+                 ) -> tuple[float, float]:
+    """Seconds and page faults per update over round r's pair (one update with the actor
+    step, one without)."""
     _sync(device)
     f0 = _faults()
     t0 = time.perf_counter()
@@ -80,21 +80,18 @@ def _update_pair(agent: Any, batches: list, r: int, device: torch.device
     agent.update(batches[(r + 1) % 4], 2 * r + 1)
     _sync(device)
     dt = time.perf_counter() - t0
-    f1 = _faults()
-    return dt / 2, (f1[0] - f0[0]) / 2, (f1[1] - f0[1]) / 2
+    return dt / 2, (_faults() - f0) / 2
 
 
-def _child_main(conn: Any, cfg: dict[str, Any], batch_size: int, action_dim: int,
+def _child_main(conn: Any, cfg: dict[str, Any], batches: list, action_dim: int,
                 device: str) -> None:
     """A variant timed in its own fresh process, which keeps glibc's default allocator
     (it never calls tune_allocator): what the authors' release runs with. It times one
-    pair of updates whenever the parent asks, so it is interleaved with the others while
-    the parent waits."""
+    pair of updates on the parent's batches whenever the parent asks, so it is
+    interleaved with the others while the parent waits."""
     from alda.runtime import allocator_state
 
     dev = torch.device(device)
-    buf = _filled_replay(action_dim)
-    batches = [buf.sample(batch_size) for _ in range(4)]
     agent, gflop = _prepare(cfg, batches, action_dim, dev)
     conn.send((gflop, allocator_state()))
     while (r := conn.recv()) is not None:
@@ -124,7 +121,7 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
         for name, cfg in (default_allocator or {}).items():
             conn, child_conn = ctx.Pipe()
             proc = ctx.Process(target=_child_main, daemon=True,
-                               args=(child_conn, cfg, batch_size, action_dim, str(device)))
+                               args=(child_conn, cfg, batches, action_dim, str(device)))
             proc.start()
             flops[name], state = conn.recv()
             if state != "default":
@@ -145,7 +142,7 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
                 pass
             proc.join(timeout=30)
     return {name: (1000 * float(np.median([x[0] for x in t])), flops[name],
-                   float(np.median([x[1] + x[2] for x in t]))) for name, t in times.items()}
+                   float(np.median([x[1] for x in t]))) for name, t in times.items()}
 
 
 def record_conv_calls(agent: Any, batch: Any, step: int = 0) -> list[dict[str, Any]]:

@@ -75,7 +75,6 @@ class GroupNorm(nn.GroupNorm):
                                 self.bias.to(x.dtype), self.eps)
 
 
-
 def conv_layers(model: nn.Module) -> dict[str, nn.Module]:
     """The 2D convolutions and transposed convolutions of `model`, by module name."""
     return {name: m for name, m in model.named_modules()
