@@ -4,7 +4,7 @@ glibc's malloc serves every block above its mmap threshold (at most 32 MB) with 
 `mmap` and gives it back to the kernel on free, and trims the heap's free top above a
 few MB. An update at the paper's batch allocates and frees activations of 30-50 MB many
 times, so each update page-faults its largest tensors in again, one 4 KB page at a
-time: about 200,000 page faults per float32 update on the project's 2-core VM, a fifth
+time: 135,000-200,000 page faults per float32 update on the project's 2-core VM, 13-22%
 of the update's time. Raising both thresholds keeps freed memory in the process, where
 the next update reuses it. Nothing else changes: same kernels, same values.
 
