@@ -112,7 +112,7 @@ def _analyze(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from alda.plots import eval_points, plot_comparison, time_to_level
+    from alda.plots import eval_points, plot_comparison, seconds_to_step, step_clock, time_to_level
 
     labels = args.labels.split(",") if args.labels else [Path(r).name for r in args.runs]
     if len(labels) != len(args.runs):
@@ -122,14 +122,21 @@ def _compare(args: argparse.Namespace) -> int:
         if not (Path(run) / "eval.csv").is_file():
             raise AldaError(f"{run} is not a run directory (no eval.csv)")
         runs[label] = run
-    print(f"| run | evaluations on {args.suite} | best return | first >= {args.level:g} |")
-    print("|---|---|---|---|")
+    # The pace column compares wall-clock at a step every run reached: the last one the
+    # shortest run logged.
+    common = min((clock[-1][0] for clock in map(step_clock, runs.values()) if clock),
+                 default=0)
+    print(f"| run | evaluations on {args.suite} | best return | first >= {args.level:g} "
+          f"| min to step {common} |")
+    print("|---|---|---|---|---|")
     for label, run in runs.items():
         pts = eval_points(run, args.suite)
         hit = time_to_level(pts, args.level)
         best = max((p[2] for p in pts), default=float("nan"))
         reached = f"step {hit[0]}, {hit[1] / 60:.1f} min" if hit else "not reached"
-        print(f"| {label} | {len(pts)} | {best:.1f} | {reached} |")
+        secs = seconds_to_step(run, common)
+        pace = f"{secs / 60:.1f}" if secs is not None else "n/a"
+        print(f"| {label} | {len(pts)} | {best:.1f} | {reached} | {pace} |")
     out = plot_comparison(runs, args.out, args.suite)
     print(f"wrote {out}")
     return 0

@@ -94,6 +94,25 @@ def eval_points(run_dir: str | Path, suite: str = "train") -> list[tuple[int, fl
     return sorted(points)
 
 
+def step_clock(run_dir: str | Path) -> list[tuple[int, float]]:
+    """(agent step, training wall-clock seconds) from train.csv's log rows, in step order."""
+    rows = _read(Path(run_dir) / "train.csv")
+    return sorted((int(float(r["step"])), float(r["elapsed_s"])) for r in rows
+                  if r.get("elapsed_s") not in (None, ""))
+
+
+def seconds_to_step(run_dir: str | Path, step: int) -> float | None:
+    """Training wall-clock at which a run passed agent step `step` (interpolated between log
+    rows), or None when it never got there: the pace of runs that learn alike."""
+    import numpy as np
+
+    clock = step_clock(run_dir)
+    if not clock or clock[-1][0] < step:
+        return None
+    steps, secs = zip(*clock)
+    return float(np.interp(step, [0, *steps], [0.0, *secs]))
+
+
 def time_to_level(points: list[tuple[int, float, float]], level: float
                   ) -> tuple[int, float] | None:
     """(step, seconds) of the first evaluation whose return reaches `level`, or None."""
@@ -112,8 +131,11 @@ def plot_comparison(runs: dict[str, str | Path], out: str | Path, suite: str = "
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(18, 4))
     for label, run_dir in runs.items():
+        clock = step_clock(run_dir)
+        if clock:
+            axes[2].plot([c[1] / 60 for c in clock], [c[0] for c in clock], label=label)
         pts = eval_points(run_dir, suite)
         if not pts:
             continue
@@ -123,6 +145,8 @@ def plot_comparison(runs: dict[str, str | Path], out: str | Path, suite: str = "
     axes[0].set(title=f"evaluation return on {suite}", xlabel="agent step", ylabel="return")
     axes[1].set(title=f"evaluation return on {suite}", xlabel="training wall-clock (min)",
                 ylabel="return")
+    axes[2].set(title="pace (evaluations included)", xlabel="training wall-clock (min)",
+                ylabel="agent step")
     for ax in axes:
         ax.legend()
     if title:

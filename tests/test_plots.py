@@ -3,7 +3,7 @@
 import csv
 
 from alda.cli import main
-from alda.plots import eval_points, time_to_level
+from alda.plots import eval_points, seconds_to_step, time_to_level
 
 
 def write_csv(path, rows):
@@ -51,9 +51,28 @@ def test_compare_command_prints_the_table_and_writes_the_plot(tmp_path, capsys):
     assert main(["compare", str(slow), str(fast), "--labels", "fp32,bf16",
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "| fp32 | 2 | 820.0 | step 200, 10.0 min |" in text
-    assert "| bf16 | 2 | 830.0 | step 200, 5.0 min |" in text
+    # Both logged step 200 last, so the pace column is the wall-clock at step 200.
+    assert "| min to step 200 |" in text
+    assert "| fp32 | 2 | 820.0 | step 200, 10.0 min | 10.0 |" in text
+    assert "| bf16 | 2 | 830.0 | step 200, 5.0 min | 5.0 |" in text
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_seconds_to_step_interpolates_and_says_when_a_run_never_got_there(tmp_path):
+    run = fake_run(tmp_path, "a", [(0, 300.0)], train=[(100, 50.0), (300, 250.0)])
+    assert seconds_to_step(run, 200) == 150.0  # halfway between the two log rows
+    assert seconds_to_step(run, 50) == 25.0  # from the start (step 0 at 0 s)
+    assert seconds_to_step(run, 301) is None
+
+
+def test_compare_pace_is_taken_at_the_shortest_runs_last_step(tmp_path, capsys):
+    short = fake_run(tmp_path, "short", [(0, 300.0)], train=[(100, 80.0), (200, 160.0)])
+    long = fake_run(tmp_path, "long", [(0, 300.0)], train=[(200, 60.0), (400, 120.0)])
+    assert main(["compare", str(short), str(long), "--out", str(tmp_path / "c.png")]) == 0
+    text = capsys.readouterr().out
+    assert "| min to step 200 |" in text
+    assert "| short | 1 | 300.0 | not reached | 2.7 |" in text
+    assert "| long | 1 | 300.0 | not reached | 1.0 |" in text
 
 
 def test_compare_refuses_a_directory_that_is_not_a_run(tmp_path, capsys):
