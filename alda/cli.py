@@ -124,8 +124,8 @@ def _compare(args: argparse.Namespace) -> int:
         runs[label] = run
     # The pace column compares wall-clock at a step every run reached: the last one the
     # shortest run logged.
-    common = min((clock[-1][0] for clock in map(step_clock, runs.values()) if clock),
-                 default=0)
+    clocks = {label: step_clock(run) for label, run in runs.items()}
+    common = min((clock[-1][0] for clock in clocks.values() if clock), default=0)
     print(f"| run | evaluations on {args.suite} | best return | first >= {args.level:g} "
           f"| min to step {common} |")
     print("|---|---|---|---|---|")
@@ -134,7 +134,7 @@ def _compare(args: argparse.Namespace) -> int:
         hit = time_to_level(pts, args.level)
         best = max((p[2] for p in pts), default=float("nan"))
         reached = f"step {hit[0]}, {hit[1] / 60:.1f} min" if hit else "not reached"
-        secs = seconds_to_step(run, common)
+        secs = seconds_to_step(clocks[label], common)
         pace = f"{secs / 60:.1f}" if secs is not None else "n/a"
         print(f"| {label} | {len(pts)} | {best:.1f} | {reached} | {pace} |")
     out = plot_comparison(runs, args.out, args.suite)

@@ -69,6 +69,13 @@ def plot_curves(run_dir: str | Path, out: str | Path | None = None, title: str =
     return out
 
 
+def step_clock(run_dir: str | Path) -> list[tuple[int, float]]:
+    """(agent step, training wall-clock seconds) from train.csv's log rows, in step order."""
+    rows = _read(Path(run_dir) / "train.csv")
+    return sorted((int(float(r["step"])), float(r["elapsed_s"])) for r in rows
+                  if r.get("elapsed_s") not in (None, ""))
+
+
 def eval_points(run_dir: str | Path, suite: str = "train") -> list[tuple[int, float, float]]:
     """(agent step, wall-clock seconds, mean return) of the agent's evaluations on `suite`.
 
@@ -78,9 +85,8 @@ def eval_points(run_dir: str | Path, suite: str = "train") -> list[tuple[int, fl
     import numpy as np
 
     run_dir = Path(run_dir)
-    train = [(float(r["step"]), float(r["elapsed_s"])) for r in _read(run_dir / "train.csv")
-             if r.get("elapsed_s") not in (None, "")]
-    steps, secs = (list(t) for t in zip(*sorted(train))) if train else ([0.0], [0.0])
+    clock = step_clock(run_dir)
+    steps, secs = zip(*clock) if clock else ((), ())
     points = []
     for r in _read(run_dir / "eval.csv"):
         if r["suite"] != suite or r.get("policy", "agent") != "agent":
@@ -94,19 +100,12 @@ def eval_points(run_dir: str | Path, suite: str = "train") -> list[tuple[int, fl
     return sorted(points)
 
 
-def step_clock(run_dir: str | Path) -> list[tuple[int, float]]:
-    """(agent step, training wall-clock seconds) from train.csv's log rows, in step order."""
-    rows = _read(Path(run_dir) / "train.csv")
-    return sorted((int(float(r["step"])), float(r["elapsed_s"])) for r in rows
-                  if r.get("elapsed_s") not in (None, ""))
-
-
-def seconds_to_step(run_dir: str | Path, step: int) -> float | None:
-    """Training wall-clock at which a run passed agent step `step` (interpolated between log
-    rows), or None when it never got there: the pace of runs that learn alike."""
+def seconds_to_step(clock: list[tuple[int, float]], step: int) -> float | None:
+    """Training wall-clock at which a run with this `step_clock` passed agent step `step`
+    (interpolated between log rows), or None when it never got there: the pace of runs
+    that learn alike."""
     import numpy as np
 
-    clock = step_clock(run_dir)
     if not clock or clock[-1][0] < step:
         return None
     steps, secs = zip(*clock)

@@ -3,7 +3,7 @@
 import csv
 
 from alda.cli import main
-from alda.plots import eval_points, seconds_to_step, time_to_level
+from alda.plots import eval_points, seconds_to_step, step_clock, time_to_level
 
 
 def write_csv(path, rows):
@@ -60,9 +60,10 @@ def test_compare_command_prints_the_table_and_writes_the_plot(tmp_path, capsys):
 
 def test_seconds_to_step_interpolates_and_says_when_a_run_never_got_there(tmp_path):
     run = fake_run(tmp_path, "a", [(0, 300.0)], train=[(100, 50.0), (300, 250.0)])
-    assert seconds_to_step(run, 200) == 150.0  # halfway between the two log rows
-    assert seconds_to_step(run, 50) == 25.0  # from the start (step 0 at 0 s)
-    assert seconds_to_step(run, 301) is None
+    clock = step_clock(run)
+    assert seconds_to_step(clock, 200) == 150.0  # halfway between the two log rows
+    assert seconds_to_step(clock, 50) == 25.0  # from the start (step 0 at 0 s)
+    assert seconds_to_step(clock, 301) is None
 
 
 def test_compare_pace_is_taken_at_the_shortest_runs_last_step(tmp_path, capsys):
