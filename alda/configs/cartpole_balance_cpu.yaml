@@ -1,27 +1,39 @@
-# The "it learns" experiment of the agent issue: cartpole-balance from pixels with the
-# paper's architecture, losses, optimisers and action repeat (4), sized for a 2-core CPU
-# (about 60-70 minutes). Changes from the paper's scale, and why:
-# - batch_size 32 (paper: 128): an update costs ~1/4 (0.25 s instead of ~0.9 s here), so
-#   ~4x more updates fit the time budget; updates, not samples, are the bottleneck.
-# - 10,000 agent steps (40,000 simulator steps, 40 episodes) instead of 500,000.
-# - seed_updates 500 instead of 1000 at the end of the seed phase.
-# - evaluation every 2,500 steps (10 episodes per suite, mean action): one round on three
-#   suites costs ~3 minutes of this budget.
-# (A first attempt at action repeat 8 plateaued near 300; see docs/results/README.md.)
+# ALDA solves cartpole-balance from pixels on a 2-core CPU in 120 minutes of wall-clock
+# (docs/results/README.md, "three seeds"). Method, losses, optimisers and network as at the
+# paper's scale (docs/method.md); only the run's settings are sized for the CPU, each for a
+# measured reason:
+# - action_repeat 8 (paper: 4): one update per agent step, so a CPU-minute of updates
+#   covers twice the simulated time of action repeat 4; an episode is 125 agent steps.
+# - batch_size 64 (paper: 128): half the cost of an update at the paper's batch; at 32 the
+#   earlier runs (action repeat 4) stayed near 500 in two hours.
+# - seed_updates 50 (release: 1000): a long burst on the 1000 random-action steps alone
+#   fitted the critic to random data; 50 is enough to start learning, measured 873 in 80
+#   minutes at these settings against 501-507 with 500-1000.
+# - eval_every 2000 on the three suites, 10 episodes each with the mean action: one round
+#   costs about two minutes in which nothing trains.
+# - time_limit_min 112: training stops at the first episode end past 112 minutes of
+#   wall-clock (summed over resumes), then the last step is evaluated and checkpointed, so
+#   the run ends inside 120 minutes whatever the VM's speed; steps is only a ceiling.
+# - bf16 encoder/decoder and torch.compile: the fastest CPU switches (docs/benchmarks.md),
+#   1.73x the fp32 eager pace at the same time on the same machine.
+# The earlier presets of this experiment are kept with their results in docs/results/.
 agent_name: alda
 env:
   task: cartpole-balance
-  action_repeat: 4
+  action_repeat: 8
 train:
-  steps: 10000
+  steps: 30000
   seed_steps: 1000
-  seed_updates: 500
-  batch_size: 32
+  seed_updates: 50
+  batch_size: 64
   buffer_capacity: 100000
-  eval_every: 2500
+  eval_every: 2000
   eval_episodes: 10
   eval_suites: [train, color_hard, distracting_cs]
-  checkpoint_every: 2500
+  checkpoint_every: 2000
   log_every: 250
   seed: 1
-agent: {}
+  time_limit_min: 112
+agent:
+  precision: bf16
+  compile: default
