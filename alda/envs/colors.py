@@ -1,10 +1,10 @@
 """color_easy / color_hard: one colour preset per episode on the agent, skybox and floor.
 
-A preset sets four RGB triples (SPEC section 3): ``self_rgb`` (the agent's ``self``
+A preset sets four RGB triples (docs/method.md, "Benchmarks"): ``self_rgb`` (the agent's ``self``
 material), ``skybox_rgb`` (the skybox gradient's first colour), ``grid_rgb1`` and
 ``grid_rgb2`` (the floor checker's two colours). Presets come from a user-given file (the
 benchmark's ``color_*.json`` or ``color_*.pt``) or, with none given, from the project's own
-100 presets per level, drawn once with a fixed seed from the distribution SPEC section 3
+100 presets per level, drawn once with a fixed seed from the distribution docs/method.md
 describes.
 
 Presets are applied in place: the skybox and floor textures are rewritten in
@@ -13,11 +13,9 @@ Presets are applied in place: the skybox and floor textures are rewritten in
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import pickle
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,11 +25,6 @@ import numpy as np
 from alda.envs.dmc import Distraction, PixelDMC, XmlAssets, edit_texture, rgb_attr, texture_attrs
 from alda.envs.rendering import upload_texture
 from alda.errors import AldaError
-
-try:  # numpy 2 moved numpy.core to numpy._core; old pickles still name numpy.core
-    from numpy._core import multiarray as _multiarray
-except ImportError:  # numpy 1.x
-    from numpy.core import multiarray as _multiarray
 
 log = logging.getLogger(__name__)
 
@@ -71,48 +64,41 @@ class ColorPreset:
 # ----------------------------------------------------------------------------- loading
 
 
-class _PresetUnpickler(pickle.Unpickler):
-    """Unpickles only numpy arrays/dtypes/scalars and plain containers: no code runs."""
+def _numpy_globals() -> list:
+    """What a pickle of numpy arrays names: array reconstruction, dtypes, scalars (under
+    numpy 1's module names too, as the benchmark's files were written with them)."""
+    import codecs
 
-    _ALLOWED = {
-        ("numpy.core.multiarray", "_reconstruct"),
-        ("numpy._core.multiarray", "_reconstruct"),
-        ("numpy.core.multiarray", "scalar"),
-        ("numpy._core.multiarray", "scalar"),
-        ("numpy", "ndarray"),
-        ("numpy", "dtype"),
-        ("_codecs", "encode"),  # how protocol-2 pickles spell bytes
-        ("collections", "OrderedDict"),
-    }
-
-    def find_class(self, module: str, name: str):
-        if (module, name) not in self._ALLOWED:
-            raise pickle.UnpicklingError(f"refusing to load global {module}.{name}")
-        if module.endswith("multiarray"):
-            return getattr(_multiarray, name)
-        return super().find_class(module, name)
-
-    def persistent_load(self, pid):
-        raise pickle.UnpicklingError("torch tensors are not expected in a colour presets file")
+    try:
+        from numpy._core import multiarray
+    except ImportError:  # numpy 1.x
+        from numpy.core import multiarray
+    dtypes = [type(np.dtype(t)) for t in (np.float64, np.float32, np.float16, np.int64,
+                                          np.int32, np.uint8, np.bool_)]
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes,
+            (multiarray._reconstruct, "numpy.core.multiarray._reconstruct"),
+            (multiarray.scalar, "numpy.core.multiarray.scalar"),
+            codecs.encode]  # how protocol-2 pickles spell bytes
 
 
 def _load_torch_pickle(path: Path) -> object:
-    """Read a ``torch.save`` file that holds only numpy data, without executing pickle code."""
-    data = path.read_bytes()
-    if zipfile.is_zipfile(io.BytesIO(data)):
-        with zipfile.ZipFile(io.BytesIO(data)) as zf:
-            names = [n for n in zf.namelist() if n.endswith("data.pkl")]
-            if not names:
-                raise AldaError(f"{path}: zip file without data.pkl; not a torch.save file")
-            return _PresetUnpickler(io.BytesIO(zf.read(names[0]))).load()
-    stream = io.BytesIO(data)
-    # Legacy torch format: magic number, protocol version, system info, then the object.
-    magic = _PresetUnpickler(stream).load()
-    if magic != 0x1950A86A20F9469CFC6C:
-        raise AldaError(f"{path}: not a torch.save file (bad magic number)")
-    _PresetUnpickler(stream).load()
-    _PresetUnpickler(stream).load()
-    return _PresetUnpickler(stream).load()
+    """Read a ``torch.save`` file of numpy data with PyTorch's weights-only unpickler and
+    numpy's reconstruction functions allow-listed: any other global (code) is refused."""
+    import torch
+
+    try:
+        with torch.serialization.safe_globals(_numpy_globals()):
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        # torch's message is a page long; its relevant line names the refused global.
+        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        reason = next((line for line in lines if "GLOBAL" in line or "Can only build" in line),
+                      lines[0] if lines else "refused")
+        raise pickle.UnpicklingError(f"refused: {reason[reason.find('Unsupported'):]}"
+                                     if "Unsupported" in reason else f"refused: {reason}"
+                                     ) from None
+    except RuntimeError as exc:  # torch's "invalid magic number", truncated zip, ...
+        raise ValueError(f"not a torch.save file ({str(exc).splitlines()[0]})") from None
 
 
 def load_presets(path: str | Path) -> list[ColorPreset]:
@@ -138,7 +124,7 @@ def generated_presets(
     level: str, n: int = N_PRESETS, seed: int = OWN_PRESETS_SEED
 ) -> list[ColorPreset]:
     """The project's own presets: default + N(0, std) per channel, clipped to [0, 1];
-    grid_rgb2 = grid_rgb1 + 0.1 (SPEC section 3; std 0.1 easy, 0.2 hard)."""
+    grid_rgb2 = grid_rgb1 + 0.1 (docs/method.md; std 0.1 easy, 0.2 hard)."""
     std = NOISE_STD[level]
     rng = np.random.default_rng([seed, 0 if level == "color_easy" else 1])
     presets = []

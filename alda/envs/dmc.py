@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from alda.envs import rendering  # noqa: F401  (sets MUJOCO_GL before dm_control loads)
+from alda.envs import rendering
 from alda.errors import AldaError
 
 TASKS: tuple[str, ...] = ("walker-walk", "cartpole-balance", "finger-spin", "ball_in_cup-catch")
@@ -27,12 +27,12 @@ XmlAssets = tuple[str, dict[str, Any]]
 
 
 def default_action_repeat(task: str) -> int:
-    """SPEC section 2: 2 for finger-spin, 4 otherwise."""
+    """docs/method.md, "Training protocol": 2 for finger-spin, 4 otherwise."""
     return 2 if task == "finger-spin" else 4
 
 
 def camera_for(domain: str) -> int:
-    """Camera 0, except quadruped's camera 2 (SPEC section 2)."""
+    """Camera 0, except quadruped's camera 2 (docs/method.md)."""
     return 2 if domain == "quadruped" else 0
 
 
@@ -146,49 +146,41 @@ class Distraction:
 
 
 def _load_dm_env(domain: str, task: str, random_state: np.random.RandomState, distractions):
-    """Build the dm_control env; XML edits go in through the domain's model loading, once.
-
-    Every suite task builds its physics with ``<domain>.Physics.from_xml_string(xml,
-    assets)``; that call is intercepted for the duration of ``suite.load`` so the edited
-    model is the only one compiled.
-    """
+    """Build the dm_control env through dm_control's public path: the suite task as it
+    is, then, when distractions edit the model, the domain's model and assets
+    (`<domain>.get_model_and_assets()`) edited and compiled into the same physics with
+    `physics.reload_from_xml_string`."""
     suite = rendering.import_suite()
-
-    module = importlib.import_module(f"dm_control.suite.{domain}")
-    physics_cls = module.Physics
-    had_own = "from_xml_string" in physics_cls.__dict__
-    saved = physics_cls.__dict__.get("from_xml_string")
-    original = physics_cls.from_xml_string  # bound to physics_cls
-    captured: list[XmlAssets] = []
-
-    def edited(cls, xml_string, assets=None):
-        model: XmlAssets = (xml_string, dict(assets or {}))
-        captured.append(model)
-        for d in distractions:
-            model = d.edit_model(model)
-        return original.__func__(cls, model[0], assets=model[1])
-
     kwargs: dict[str, Any] = {"random": random_state, "time_limit": float("inf")}
-    if distractions:
-        physics_cls.from_xml_string = classmethod(edited)
     try:
-        try:
-            env = suite.load(domain, task, task_kwargs=kwargs)
-        except TypeError:  # a task without a time_limit argument
-            kwargs.pop("time_limit")
-            env = suite.load(domain, task, task_kwargs=kwargs)
-    finally:
-        if distractions:
-            if had_own:
-                physics_cls.from_xml_string = saved
-            else:
-                del physics_cls.from_xml_string
+        env = suite.load(domain, task, task_kwargs=kwargs)
+    except TypeError:  # a task without a time_limit argument
+        kwargs.pop("time_limit")
+        env = suite.load(domain, task, task_kwargs=kwargs)
+    if not distractions:
+        return env, None
+    module = importlib.import_module(f"dm_control.suite.{domain}")
+    if not hasattr(module, "get_model_and_assets"):
+        raise AldaError(f"the visual suites edit a domain's default model, and {domain} has "
+                        "none (its tasks build their own); use its tasks with the train "
+                        "suite only")
+    xml, assets = module.get_model_and_assets()
+    source: XmlAssets = (xml, dict(assets))
+    if distractions:
+        model = env.physics.model
+        default = env.physics.from_xml_string(xml, assets).model
+        if (default.nbody, default.ngeom, default.njnt) != (model.nbody, model.ngeom, model.njnt):
+            # e.g. cartpole-three_poles: its task builds another model than the default
+            raise AldaError(f"{domain}-{task} builds a model other than its domain's default "
+                            "one, which the visual suites edit; use this task with the "
+                            "train suite only")
+        edited = source
+        for d in distractions:
+            edited = d.edit_model(edited)
+        env.physics.reload_from_xml_string(edited[0], assets=edited[1])
 
     def model_source() -> XmlAssets:
-        if not captured:
-            raise RuntimeError("the model XML was not captured")
-        xml, assets = captured[0]
-        return xml, dict(assets)
+        return source[0], dict(source[1])
 
     return env, model_source
 

@@ -2,8 +2,9 @@
 
 dm_control reads ``MUJOCO_GL`` once, when it is first imported, and PyOpenGL fixes its
 platform at its own first import, so the backend has to be chosen before either is
-imported and cannot be switched afterwards in the same process. This module is imported
-first by :mod:`alda.envs` for that reason.
+imported and cannot be switched afterwards in the same process. Every import of
+dm_control in alda goes through :func:`import_suite`, which makes the choice on its first
+call: importing alda probes nothing.
 
 Policy: a ``MUJOCO_GL`` set by the user is respected. Otherwise EGL is used when an EGL
 display can be initialised, else OSMesa when its library is installed. When neither works
@@ -88,9 +89,6 @@ def configure_backend() -> str:
     return chosen
 
 
-BACKEND = configure_backend()
-
-
 def render_error(exc: BaseException) -> AldaError:
     """The one user-facing error for "no usable headless OpenGL"."""
     backend = os.environ.get("MUJOCO_GL", "<unset>")
@@ -102,7 +100,9 @@ def render_error(exc: BaseException) -> AldaError:
 
 
 def import_suite():
-    """``dm_control.suite``; its import opens the GL backend, so failures there are GL's."""
+    """``dm_control.suite``, with the GL backend chosen first (on the first call); its
+    import opens the GL backend, so failures there are GL's."""
+    configure_backend()
     try:
         from dm_control import suite
     except Exception as exc:  # PyOpenGL raises AttributeError/ImportError without a library
