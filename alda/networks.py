@@ -1,4 +1,4 @@
-"""Networks of SAC+ALDA (SPEC.md section 1): QLAE-style encoder/decoder with GELU, the
+"""Networks of SAC+ALDA (docs/method.md, "Architecture"): QLAE-style encoder/decoder with GELU, the
 1D-CNN history encoder, the actor/critic projections and the SAC actor and critic.
 
 Frame stacks are folded into the batch before the encoder, so every image is encoded on

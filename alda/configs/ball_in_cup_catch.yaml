@@ -1,4 +1,4 @@
-# SAC+ALDA on ball_in_cup-catch at the paper's scale (SPEC.md sections 1-2).
+# SAC+ALDA on ball_in_cup-catch at the paper's scale (docs/method.md).
 agent_name: alda
 env:
   task: ball_in_cup-catch

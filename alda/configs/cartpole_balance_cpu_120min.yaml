@@ -1,4 +1,4 @@
-# The agent issue's "it learns" experiment, third run: as many updates as 120 minutes of a
+# The first cartpole experiment's third run (docs/results): as many updates as 120 minutes of a
 # 2-core CPU allow. Method, task, action repeat (4) and batch (32) as in
 # cartpole_balance_cpu_fast.yaml; what differs and why:
 # - seed_updates 1000: the release's burst of updates when the seed phase ends (the

@@ -1,5 +1,5 @@
-# The cartpole-balance experiment of cartpole_balance_cpu.yaml rerun on the fast path
-# (the speed issue): identical method, task, batch (32), action repeat (4), seed phase and
+# The first cartpole-balance experiment (docs/results/cartpole_balance/config.yaml) rerun
+# on the fast path: identical method, task, batch (32), action repeat (4), seed phase and
 # evaluation schedule; only speed switches differ, so the curve is comparable step for step.
 # - agent.precision bf16: the encoder/decoder stacks run in bfloat16 (autocast, GroupNorm
 #   kept in bf16); critic, actor and the losses stay fp32. With the fused Adam steps (on

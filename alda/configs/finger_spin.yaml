@@ -1,4 +1,4 @@
-# SAC+ALDA on finger-spin at the paper's scale (SPEC.md sections 1-2).
+# SAC+ALDA on finger-spin at the paper's scale (docs/method.md).
 agent_name: alda
 env:
   task: finger-spin

@@ -1,4 +1,4 @@
-"""distracting_cs: the Distracting Control Suite as DMCGB configures it (SPEC section 4).
+"""distracting_cs: the Distracting Control Suite as DMCGB configures it (docs/method.md).
 
 Three dynamic distractions at one intensity ``s`` (0.025 in the paper):
 
