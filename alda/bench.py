@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import os
 import platform
@@ -17,10 +18,10 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from alda.agents import make
-from alda.envs.bench import cpu_model
+from alda.agents import agent_class, make
 from alda.networks import conv_layers, run_in_channels_last
 from alda.replay import ReplayBuffer
+from alda.runtime import cpu_model
 
 OBS = (9, 64, 64)
 
@@ -36,28 +37,51 @@ def _filled_replay(action_dim: int, n: int = 2000, seed: int = 0) -> ReplayBuffe
     return buf
 
 
+class OneBatch:
+    """A replay buffer stand-in whose every sample is one given batch: what is timed is the
+    agent's own `update(replay, step)`, on batches drawn in advance."""
+
+    def __init__(self, batch: Any):
+        self.batch = batch
+
+    def sample(self, batch_size: int | None = None) -> Any:
+        return self.batch
+
+
+def variants_for(agent_name: str) -> dict[str, dict[str, Any]]:
+    """The speed settings an agent's config offers: fp32 always; bf16 where it has
+    `precision`; the straightforward separate passes where it has `reuse_encoder_pass`."""
+    fields = {f.name for f in dataclasses.fields(agent_class(agent_name).config_class)}
+    out: dict[str, dict[str, Any]] = {"fp32": {}}
+    if "precision" in fields:
+        out["bf16"] = {"precision": "bf16"}
+    if "reuse_encoder_pass" in fields:
+        out["fp32_straightforward"] = {"reuse_encoder_pass": False}
+    return out
+
+
 def _sync(device: torch.device) -> None:
     if device.type == "cuda":
         torch.cuda.synchronize()
 
 
-def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.device
-             ) -> tuple[Any, float]:
+def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.device,
+             agent_name: str = "alda") -> tuple[Any, float]:
     """An agent warmed up on `batches` and its GFLOP per update (counted over two).
 
     A torch.compile'd variant's FLOPs are counted on an eager twin: counting inside the
     compiled graphs (the counter hooks every module) left them recompiled slower than
     before, and the arithmetic is the same."""
-    eager_cfg = {**cfg, "compile": "off"}
+    eager_cfg = {**cfg, "compile": "off"} if "compile" in cfg else cfg
     torch.manual_seed(0)
-    counted = make("alda", OBS, action_dim, eager_cfg).to(device)
+    counted = make(agent_name, OBS, action_dim, eager_cfg).to(device)
     with FlopCounterMode(display=False) as counter:
-        counted.update(batches[0], 0)
-        counted.update(batches[1], 1)
+        counted.update(OneBatch(batches[0]), 0)
+        counted.update(OneBatch(batches[1]), 1)
     torch.manual_seed(0)
-    agent = counted if eager_cfg == cfg else make("alda", OBS, action_dim, cfg).to(device)
+    agent = counted if eager_cfg == cfg else make(agent_name, OBS, action_dim, cfg).to(device)
     for s in range(2):  # warm-up (allocator, oneDNN kernels, compilation)
-        agent.update(batches[s], s)
+        agent.update(OneBatch(batches[s]), s)
     return agent, counter.get_total_flops() / 2 / 1e9
 
 
@@ -76,23 +100,26 @@ def _update_pair(agent: Any, batches: list, r: int, device: torch.device
     _sync(device)
     f0 = _faults()
     t0 = time.perf_counter()
-    agent.update(batches[r % 4], 2 * r)
-    agent.update(batches[(r + 1) % 4], 2 * r + 1)
+    agent.update(OneBatch(batches[r % 4]), 2 * r)
+    agent.update(OneBatch(batches[(r + 1) % 4]), 2 * r + 1)
     _sync(device)
     dt = time.perf_counter() - t0
     return dt / 2, (_faults() - f0) / 2
 
 
 def _child_main(conn: Any, cfg: dict[str, Any], batches: list, action_dim: int,
-                device: str) -> None:
+                device: str, agent_name: str = "alda", agent_module: str = "alda.agents"
+                ) -> None:
     """A variant timed in its own fresh process, which keeps glibc's default allocator
     (it never calls tune_allocator): what the authors' release runs with. It times one
     pair of updates on the parent's batches whenever the parent asks, so it is
     interleaved with the others while the parent waits."""
+    from alda.agents import ensure_registered
     from alda.runtime import allocator_state
 
+    ensure_registered(agent_name, agent_module)
     dev = torch.device(device)
-    agent, gflop = _prepare(cfg, batches, action_dim, dev)
+    agent, gflop = _prepare(cfg, batches, action_dim, dev, agent_name)
     conn.send((gflop, allocator_state()))
     while (r := conn.recv()) is not None:
         conn.send(_update_pair(agent, batches, r, dev))
@@ -100,8 +127,8 @@ def _child_main(conn: Any, cfg: dict[str, Any], batches: list, action_dim: int,
 
 def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_dim: int,
                  repeats: int, device: torch.device, buf: ReplayBuffer,
-                 default_allocator: dict[str, dict[str, Any]] | None = None
-                 ) -> dict[str, tuple[float, float, float]]:
+                 default_allocator: dict[str, dict[str, Any]] | None = None,
+                 agent_name: str = "alda") -> dict[str, tuple[float, float, float]]:
     """{variant: (median ms per update, GFLOP per update, median page faults per update)}.
 
     The variants are timed interleaved, one pair of updates (one with the actor step, one
@@ -114,14 +141,15 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
     batches = [buf.sample(batch_size) for _ in range(4)]
     agents, flops = {}, {}
     for name, cfg in variants.items():
-        agents[name], flops[name] = _prepare(cfg, batches, action_dim, device)
+        agents[name], flops[name] = _prepare(cfg, batches, action_dim, device, agent_name)
     children = {}
     ctx = mp.get_context("spawn")
     try:
         for name, cfg in (default_allocator or {}).items():
             conn, child_conn = ctx.Pipe()
             proc = ctx.Process(target=_child_main, daemon=True,
-                               args=(child_conn, cfg, batches, action_dim, str(device)))
+                               args=(child_conn, cfg, batches, action_dim, str(device),
+                                     agent_name, agent_class(agent_name).__module__))
             proc.start()
             flops[name], state = conn.recv()
             if state != "default":
@@ -163,7 +191,7 @@ def record_conv_calls(agent: Any, batch: Any, step: int = 0) -> list[dict[str, A
                           "autocast": torch.is_autocast_enabled(x.device.type)})
         handles.append(module.register_forward_pre_hook(hook))
     try:
-        agent.update(batch, step)
+        agent.update(OneBatch(batch), step)
     finally:
         for h in handles:
             h.remove()
@@ -251,8 +279,8 @@ def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 2048) -> fl
     return 2 * n**3 * reps / (time.perf_counter() - t0) / 1e9
 
 
-def env_speed(task: str, suites: list[str], steps: int, device: torch.device
-              ) -> dict[str, Any]:
+def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
+              agent_name: str = "alda") -> dict[str, Any]:
     """Data collection (sampled actions) on train and evaluation (mean action) per suite:
     agent steps/s including the agent's forward pass; episodes/s from the episode length."""
     from alda.envs import make_env
@@ -260,7 +288,8 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device
     out: dict[str, Any] = {}
     for suite in suites:
         env = make_env(task, suite, seed=0)
-        agent = make("alda", env.observation_space.shape, env.action_space.shape[0]).to(device)
+        agent = make(agent_name, env.observation_space.shape,
+                     env.action_space.shape[0]).to(device)
         agent.train(False)
         obs, _ = env.reset(seed=0)
         for mode in (["collect", "eval"] if suite == "train" else ["eval"]):
@@ -278,20 +307,20 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device
 
 def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: bool = False,
         env_steps: int = 200, task: str = "walker-walk", compile_mode: str = "off",
-        tune: bool = False) -> dict[str, Any]:
+        tune: bool = False, agent_name: str = "alda") -> dict[str, Any]:
+    from alda.errors import AldaError
     from alda.runtime import allocator_state, tune_allocator
 
+    if tune and agent_name != "alda":
+        raise AldaError("--tune-layers tunes ALDA's encoder/decoder layers; drop it for "
+                        f"agent {agent_name!r}")
     tune_allocator()  # as every alda command runs; the release-like baseline does not
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     buf = _filled_replay(action_dim)
     repeats = 2 if quick else repeats
     results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {},
                                "page_faults_per_update": {}}
-    variants: dict[str, dict[str, Any]] = {
-        "fp32": {},
-        "bf16": {"precision": "bf16"},
-        "fp32_straightforward": {"reuse_encoder_pass": False},
-    }
+    variants = variants_for(agent_name)
     if tune:  # per-layer memory format, measured here, then timed with the others
         results["layer_tuning"] = {}
         for precision in ("fp32", "bf16"):
@@ -303,13 +332,17 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
                     "precision": precision, "channels_last_layers": r["channels_last_layers"]}
     if compile_mode != "off":  # compilation takes minutes on a small CPU: opt-in
         variants[f"fp32_compile_{compile_mode}"] = {"compile": compile_mode}
-        variants[f"bf16_compile_{compile_mode}"] = {"precision": "bf16", "compile": compile_mode}
+        if "bf16" in variants:
+            variants[f"bf16_compile_{compile_mode}"] = {"precision": "bf16",
+                                                        "compile": compile_mode}
     # The authors' release: separate passes, and the allocator's default settings; and
     # the fast path with those settings, to tell the two gains apart.
-    default = {"release_like": {"reuse_encoder_pass": False}, "fp32_default_allocator": {}}
+    default: dict[str, dict[str, Any]] = {"fp32_default_allocator": {}}
+    if "fp32_straightforward" in variants:
+        default = {"release_like": {"reuse_encoder_pass": False}, **default}
     for name, (ms, gflop, faults) in time_updates(variants, batch_size, action_dim, repeats,
-                                                  device, buf,
-                                                  default_allocator=default).items():
+                                                  device, buf, default_allocator=default,
+                                                  agent_name=agent_name).items():
         results["update_ms"][name] = ms
         results["page_faults_per_update"][name] = faults
         results["gflop_per_update"][name] = gflop
@@ -318,22 +351,24 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     peak16 = matmul_gflops(torch.bfloat16, device)
     results["matmul_gflops"] = {"fp32": peak32, "bf16": peak16}
     # The floor: this update's counted FLOPs (the unique frames only) at matmul speed.
-    results["floor_ms"] = {"fp32": 1000 * results["gflop_per_update"]["fp32"] / peak32,
-                           "bf16": 1000 * results["gflop_per_update"]["bf16"] / peak16}
+    gflop = results["gflop_per_update"]
+    results["floor_ms"] = {"fp32": 1000 * gflop["fp32"] / peak32}
+    if "bf16" in gflop:
+        results["floor_ms"]["bf16"] = 1000 * gflop["bf16"] / peak16
     ms = results["update_ms"]
-    results["speedup_vs_straightforward"] = {
-        k: ms["fp32_straightforward"] / v for k, v in ms.items() if k in variants
-        and k != "fp32_straightforward"}
-    results["speedup_vs_release_like"] = {
-        k: ms["release_like"] / v for k, v in ms.items() if k != "release_like"}
+    for key, base in (("speedup_vs_straightforward", "fp32_straightforward"),
+                      ("speedup_vs_release_like", "release_like")):
+        if base in ms:
+            results[key] = {k: ms[base] / v for k, v in ms.items()
+                            if k != base and (k in variants or base == "release_like")}
     results["allocator"] = {"this_process": allocator_state(),
                             **{k: "default" for k in default}}
     results["replay_bytes_per_transition"] = ReplayBuffer(
         1000, (3, 64, 64), action_dim, 3).bytes_per_transition()
     suites = ["train", "color_hard", "distracting_cs"]
-    results["env"] = env_speed(task, suites, 50 if quick else env_steps, device)
-    results["config"] = {"batch_size": batch_size, "action_dim": action_dim,
-                         "repeats": repeats, "task": task}
+    results["env"] = env_speed(task, suites, 50 if quick else env_steps, device, agent_name)
+    results["config"] = {"agent": agent_name, "batch_size": batch_size,
+                         "action_dim": action_dim, "repeats": repeats, "task": task}
     results["machine"] = {"cpu": cpu_model(), "cores": os.cpu_count(),
                           "torch_threads": torch.get_num_threads(), "device": str(device),
                           "gpu": torch.cuda.get_device_name() if device.type == "cuda" else None,
@@ -345,23 +380,26 @@ def format_table(r: dict[str, Any]) -> str:
     m = r["machine"]
     lines = [format_tuning(t) + "\n" for t in r.get("layer_tuning", {}).values()]
     lines += [f"alda bench on {m['gpu'] or m['cpu']} ({m['cores']} cores, torch {m['torch']})",
-             f"update, batch {r['config']['batch_size']}, |A|={r['config']['action_dim']}:",
+             f"{r['config'].get('agent', 'alda')} update, batch {r['config']['batch_size']}, "
+             f"|A|={r['config']['action_dim']}:",
              "| variant | ms/update | updates/s | GFLOP/update | GFLOP/s | page faults/update |",
              "|---|---|---|---|---|---|"]
     for k, ms in r["update_ms"].items():
         lines.append(f"| {k} | {ms:.1f} | {1000 / ms:.2f} | "
                      f"{r['gflop_per_update'][k]:.1f} | {r['gflops_achieved'][k]:.1f} | "
                      f"{r['page_faults_per_update'][k]:.0f} |")
-    lines.append(f"allocator: {r['allocator']['this_process']} here; release_like (the "
-                 "straightforward computation) and fp32_default_allocator run in fresh "
+    fresh = " and ".join(k for k in r["allocator"] if k != "this_process")
+    lines.append(f"allocator: {r['allocator']['this_process']} here; {fresh} run in fresh "
                  "processes with the default allocator")
     for key, what in (("speedup_vs_straightforward", "the straightforward computation"),
                       ("speedup_vs_release_like", "release_like")):
-        lines.append(f"speed-up over {what}: "
-                     + ", ".join(f"{k} {v:.2f}x" for k, v in r[key].items()))
+        if key in r:
+            lines.append(f"speed-up over {what}: "
+                         + ", ".join(f"{k} {v:.2f}x" for k, v in r[key].items()))
     f, p = r["floor_ms"], r["matmul_gflops"]
-    lines.append(f"floor (counted FLOPs at large-matmul speed {p['fp32']:.0f} / {p['bf16']:.0f} "
-                 f"GFLOP/s): fp32 {f['fp32']:.0f} ms, bf16 {f['bf16']:.0f} ms")
+    lines.append(f"floor (counted FLOPs at large-matmul speed, {p['fp32']:.0f} GFLOP/s fp32, "
+                 f"{p['bf16']:.0f} bf16): "
+                 + ", ".join(f"{k} {v:.0f} ms" for k, v in f.items()))
     lines.append(f"replay: {r['replay_bytes_per_transition']:.0f} bytes per transition")
     lines.append(f"environment ({r['config']['task']}), agent steps/s with the agent's forward:")
     for k, v in r["env"].items():
@@ -372,6 +410,7 @@ def format_table(r: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     r = run(batch_size=args.batch_size, action_dim=args.action_dim, repeats=args.repeats,
-            quick=args.quick, compile_mode=args.compile, tune=args.tune_layers)
+            quick=args.quick, compile_mode=args.compile, tune=args.tune_layers,
+            agent_name=args.agent)
     print(json.dumps(r, indent=2) if args.json else format_table(r))
     return 0

@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -20,18 +19,17 @@ from alda.errors import AldaError
 
 
 def _train(args: argparse.Namespace) -> int:
-    from alda.config import Config, EnvConfig, TrainConfig, make_config
-    from alda.train import Trainer, config_from_run
+    from alda.train import Trainer, make_config, resume_config
 
     if args.help_config:
-        for section, cls in (("env", EnvConfig), ("train", TrainConfig)):
-            for f in dataclasses.fields(cls):
-                default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-                print(f"{section}.{f.name} = {default!r}")
         from alda.agents import agent_class
+        from alda.config import EnvConfig, TrainConfig, describe
 
-        for f in dataclasses.fields(agent_class(Config.agent_name).config_class):
-            print(f"agent.{f.name} = {f.default!r}")
+        name = args.agent or (make_config(args.config).agent_name if args.config else "alda")
+        lines = ["agent_name = " + repr(name), *describe(EnvConfig, "env"),
+                 *describe(TrainConfig, "train"),
+                 *describe(agent_class(name).config_class, "agent")]
+        print("\n".join(lines))
         return 0
     if args.resume:
         if args.config:
@@ -39,10 +37,13 @@ def _train(args: argparse.Namespace) -> int:
         run_dir = Path(args.resume)
         if not run_dir.is_dir():
             raise AldaError(f"cannot resume: run directory {run_dir} does not exist")
-        cfg = config_from_run(run_dir, args.overrides)
+        cfg = resume_config(run_dir, args.overrides)
         trainer = Trainer(cfg, run_dir, resume=True)
     else:
-        cfg = make_config(args.config or "cpu", args.overrides)
+        overrides = list(args.overrides)
+        if args.agent:
+            overrides.insert(0, f"agent_name={args.agent}")
+        cfg = make_config(args.config or "cpu", overrides)
         out = Path(args.out) if args.out else Path("runs") / (
             f"{cfg.env.task}-{cfg.agent_name}-seed{cfg.train.seed}-"
             f"{time.strftime('%Y%m%d-%H%M%S')}")
@@ -53,46 +54,45 @@ def _train(args: argparse.Namespace) -> int:
     return 3 if summary.get("stopped") else 0
 
 
-def _eval(args: argparse.Namespace) -> int:
+def _load(args: argparse.Namespace):
+    """The checkpoint's agent (on the GPU when there is one) and run config, with the
+    dataset paths given on the command line (`--colors`, `--videos`) replacing the run's."""
     import torch
 
-    from alda.evaluate import make_suite_env, run_episodes
+    from alda.agents import load_agent
 
-    agent, cfg, state = _load_agent(args)
-    device = "cuda" if torch.cuda.is_available() else "cpu"
-    agent.to(device)
-    env = make_suite_env(cfg.env, args.suite, args.seed)
-    returns = run_episodes(agent, env, args.episodes, args.seed, video_path=args.video)
-    import numpy as np
-
-    print(f"{cfg.env.task} / {args.suite}: return {np.mean(returns):.1f} +- {np.std(returns):.1f}"
-          f" over {len(returns)} episodes (checkpoint step {state['step']})")
-    print("returns: " + ", ".join(f"{r:.1f}" for r in returns))
-    return 0
-
-
-def _load_agent(args: argparse.Namespace):
-    """The agent, config and raw state of `args.checkpoint`, with the dataset paths given
-    on the command line (`--colors`, `--videos`) replacing the run's."""
-    from alda.agents import agent_class
-    from alda.checkpoint import load_checkpoint
-    from alda.config import Config, build_dataclass
-
-    state = load_checkpoint(args.checkpoint)
-    cfg = build_dataclass(Config, state["config"])
-    cls = agent_class(state["agent_name"])
-    agent = cls(tuple(state["obs_shape"]), state["action_dim"],
-                build_dataclass(cls.config_class, cfg.agent, prefix="agent"))
-    try:
-        agent.load_train_state(state["agent"])
-    except (KeyError, RuntimeError) as exc:
-        raise AldaError(f"{args.checkpoint} does not fit a {state['agent_name']} agent: "
-                        f"{str(exc).splitlines()[0][:200]}") from None
+    loaded = load_agent(args.checkpoint, "cuda" if torch.cuda.is_available() else "cpu")
     if args.colors:
-        cfg.env.colors = args.colors
+        loaded.config.env.colors = args.colors
     if args.videos:
-        cfg.env.videos = args.videos
-    return agent, cfg, state
+        loaded.config.env.videos = args.videos
+    return loaded
+
+
+def _eval(args: argparse.Namespace) -> int:
+    """By default the run's own protocol (its seed, episodes and environment settings), so
+    the result is the run's eval.csv row for the checkpoint's step and this suite."""
+    from alda.envs import check_suite
+    from alda.evaluate import Evaluator
+
+    check_suite(args.suite)
+    loaded = _load(args)
+    cfg, step = loaded.config, loaded.step
+    seed = cfg.train.seed if args.seed is None else args.seed
+    episodes = args.episodes or cfg.train.eval_episodes or 10
+    evaluator = Evaluator(cfg.env, [args.suite], seed)
+    try:
+        video_dir = Path(args.video).parent if args.video else None
+        (result,) = evaluator.evaluate(loaded.agent, episodes, video_dir)
+        if args.video:
+            Path(video_dir / f"{args.suite}.mp4").rename(args.video)
+    finally:
+        evaluator.close()
+    protocol = "the run's protocol" if args.seed is None else f"seed {seed}"
+    print(f"{cfg.env.task} / {args.suite}: return {result.mean:.1f} +- {result.std:.1f} over "
+          f"{len(result.returns)} episodes (checkpoint step {step}, {protocol})")
+    print("returns: " + ", ".join(f"{r:.1f}" for r in result.returns))
+    return 0
 
 
 def _analyze(args: argparse.Namespace) -> int:
@@ -101,13 +101,12 @@ def _analyze(args: argparse.Namespace) -> int:
     from alda.analysis import analyze
     from alda.evaluate import make_suite_env
 
-    agent, cfg, _ = _load_agent(args)
-    env = make_suite_env(cfg.env, args.suite, args.seed)
-    summary = analyze(agent.eval(), env, args.out, frames=args.frames, seed=args.seed)
+    loaded = _load(args)
+    env = make_suite_env(loaded.config.env, args.suite, args.seed)
+    summary = analyze(loaded.agent.eval(), env, args.out, frames=args.frames, seed=args.seed)
     for key, value in summary.items():
         print(f"{key}: {json.dumps(value)}")
-    print(f"wrote reconstructions.png, traversals.png, codebook_usage.png/.csv, "
-          f"state_correlation.png/.csv, state_probe.csv, q_values.png/.csv to {args.out}")
+    print(f"wrote {', '.join(summary.get('files', []))} to {args.out}")
     return 0
 
 
@@ -162,17 +161,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
     p.add_argument("--force", action="store_true",
                    help="move an existing --out directory aside instead of refusing")
-    p.add_argument("--help-config", action="store_true", help="list every config key")
+    p.add_argument("--agent", help="agent to train (same as agent_name=NAME); with "
+                   "--help-config: whose keys to list")
+    p.add_argument("--help-config", action="store_true",
+                   help="list every config key with its default and what it does")
     p.set_defaults(func=_train)
 
-    p = sub.add_parser("eval", help="evaluate a checkpoint on a suite")
+    p = sub.add_parser("eval", help="evaluate a checkpoint on a suite (by default with the "
+                       "run's own seeds: the run's eval.csv value for that step)")
     p.add_argument("checkpoint")
     p.add_argument("--suite", default="train")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes (default: the run's train.eval_episodes)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="run seed whose evaluation episodes to play (default: the run's)")
     p.add_argument("--colors", help="colour presets file for color_easy/color_hard")
     p.add_argument("--videos", help="mp4 folder or DAVIS tree for the video suites")
-    p.add_argument("--video", help="save the first episode as this mp4")
+    p.add_argument("--video", help="save the first episode as this mp4 file")
     p.set_defaults(func=_eval)
 
     p = sub.add_parser("analyze", help="reconstructions, codebook usage, traversals, "
@@ -198,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="update and environment speed benchmark")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--agent", default="alda", help="registered agent to time (default alda)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--action-dim", type=int, default=6)

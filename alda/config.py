@@ -6,6 +6,7 @@ wrong types, impossible values. Errors are `AldaError`s with one clear message.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import types
@@ -20,50 +21,81 @@ import yaml
 from alda.errors import AldaError
 
 
+def option(default: Any, help: str) -> Any:
+    """A dataclass field with its one-line description, shown by `alda train --help-config`
+    (list and dict defaults are copied for every instance)."""
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: copy.deepcopy(default), metadata={"help": help})
+    return field(default=default, metadata={"help": help})
+
+
 @dataclass
 class EnvConfig:
-    task: str = "cartpole-balance"
-    action_repeat: int | None = None  # None: the paper's per-task default
-    frame_stack: int = 3
-    image_size: int = 64
-    colors: str | None = None  # colour presets file for color_easy / color_hard
-    videos: str | None = None  # mp4 folder or DAVIS tree for the video suites / distracting_cs
-    intensity: float = 0.025  # distracting_cs difficulty
+    task: str = option("cartpole-balance", "DMControl task, domain-task (e.g. walker-walk)")
+    action_repeat: int | None = option(None, "simulator steps per agent step (null: the "
+                                       "paper's per-task default)")
+    frame_stack: int = option(3, "frames per observation")
+    image_size: int = option(64, "rendered frame size in pixels")
+    colors: str | None = option(None, "colour presets file for color_easy/color_hard "
+                                "(null: the project's own presets)")
+    videos: str | None = option(None, "mp4 folder or DAVIS tree for the video suites and "
+                                "distracting_cs (null: built-in procedural videos)")
+    intensity: float = option(0.025, "distracting_cs difficulty")
 
 
 @dataclass
 class TrainConfig:
-    steps: int = 500_000  # agent steps
-    seed_steps: int = 1000  # random actions before learning
-    seed_updates: int | None = None  # updates run at once when seeding ends (None: seed_steps)
-    batch_size: int = 128
-    buffer_capacity: int = 1_000_000
-    eval_every: int = 10_000
-    eval_episodes: int = 10
-    eval_suites: list[str] = field(default_factory=lambda: ["train", "color_hard",
-                                                            "distracting_cs"])
-    eval_workers: int = 0  # 0: evaluate in this process; N: N worker processes
-    eval_video: bool = False
-    checkpoint_every: int = 50_000
-    keep_checkpoints: int = 2
-    save_buffer: bool = True  # save the replay buffer with checkpoints (exact resume)
-    log_every: int = 1000
-    seed: int = 0
-    device: str = "auto"
-    deterministic: bool = False
-    threads: int = 0  # torch intra-op threads; 0: leave torch's default
-    # Stop training at the first episode end after this many minutes of the run's training
-    # wall-clock (summed over resumes), then evaluate, checkpoint and summarise as at the
-    # last step; 0: no limit. The final evaluation comes on top of the limit.
-    time_limit_min: float = 0.0
+    steps: int = option(500_000, "agent steps to train (a ceiling with time_limit_min)")
+    seed_steps: int = option(1000, "random-action steps before learning")
+    seed_updates: int | None = option(None, "updates of the burst when seeding ends "
+                                      "(null: seed_steps)")
+    batch_size: int = option(128, "transitions per update")
+    buffer_capacity: int = option(1_000_000, "replay buffer capacity in transitions")
+    eval_every: int = option(10_000, "agent steps between evaluations")
+    eval_episodes: int = option(10, "episodes per suite per evaluation (0: no evaluation)")
+    eval_suites: list[str] = option(["train", "color_hard", "distracting_cs"],
+                                    "suites evaluated zero-shot")
+    eval_workers: int = option(0, "evaluation worker processes (0: in this process)")
+    eval_video: bool = option(False, "save each evaluation's first episode as mp4")
+    checkpoint_every: int = option(50_000, "agent steps between checkpoints (at episode "
+                                   "ends)")
+    keep_checkpoints: int = option(2, "checkpoints kept on disk")
+    save_buffer: bool = option(True, "save the replay buffer with checkpoints (exact resume)")
+    log_every: int = option(1000, "agent steps between train.csv rows")
+    seed: int = option(0, "run seed (networks, actions, episodes, evaluation)")
+    device: str = option("auto", "auto, cpu, cuda or cuda:N")
+    deterministic: bool = option(False, "deterministic kernels (bit-identical reruns)")
+    threads: int = option(0, "torch intra-op threads (0: torch's default)")
+    # The final evaluation comes on top of the limit.
+    time_limit_min: float = option(0.0, "stop at the first episode end past this many "
+                                   "minutes of training wall-clock, summed over resumes, "
+                                   "then evaluate and checkpoint (0: no limit)")
 
 
 @dataclass
 class Config:
-    agent_name: str = "alda"
+    agent_name: str = option("alda", "registered agent (alda.agents.AGENTS)")
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     agent: dict[str, Any] = field(default_factory=dict)  # validated by the agent's config class
+
+
+def describe(cls: type, prefix: str) -> list[str]:
+    """`prefix.key = default  # description` for every field of config dataclass `cls`."""
+    lines = []
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = "(required)"
+        if dataclasses.is_dataclass(default):
+            continue
+        help_text = f.metadata.get("help", "")
+        lines.append(f"{prefix}.{f.name} = {default!r}" + (f"  # {help_text}" if help_text
+                                                            else ""))
+    return lines
 
 
 # ------------------------------------------------------------------ type checking
@@ -229,30 +261,38 @@ def parse_overrides(items: list[str], agent_keys: list[str]) -> list[tuple[str, 
     return out
 
 
-def make_config(preset: str | None = "cpu", overrides: list[str] | None = None) -> Config:
-    """Resolve a preset plus `key=value` overrides into a validated `Config`."""
-    from alda.agents import agent_class
+def make_config(preset: str | None, overrides: list[str] | None, *,
+                agent_configs: dict[str, type], suites: list[str] | tuple[str, ...]) -> Config:
+    """Resolve a preset plus `key=value` overrides into a validated `Config`.
 
+    The caller hands in what it validates against: `agent_configs` maps each agent name to
+    its config dataclass, `suites` lists the accepted evaluation suites (this module
+    imports neither agents nor environments; `alda.train.make_config` passes both)."""
     data = load_preset(preset) if preset else {}
-    name = data.get("agent_name", "alda")
+    name = str(data.get("agent_name", "alda"))
     for item in overrides or []:  # the agent's own keys depend on which agent is chosen
         if item.startswith("agent_name="):
             name = item.split("=", 1)[1]
-    agent_keys = [f.name for f in dataclasses.fields(agent_class(str(name)).config_class)]
+    agent_cls = _agent_config(name, agent_configs)
+    agent_keys = [f.name for f in dataclasses.fields(agent_cls)]
     for key, value in parse_overrides(overrides or [], agent_keys):
         set_dotted(data, key, value)
     cfg = build_dataclass(Config, data)
-    agent_cls = agent_class(cfg.agent_name)
-    agent_cfg = build_dataclass(agent_cls.config_class, cfg.agent, prefix="agent")
+    agent_cfg = build_dataclass(_agent_config(cfg.agent_name, agent_configs), cfg.agent,
+                                prefix="agent")
     cfg.agent = dataclasses.asdict(agent_cfg)
-    validate(cfg)
+    validate(cfg, suites)
     return cfg
 
 
-def validate(cfg: Config) -> None:
-    t, e = cfg.train, cfg.env
-    from alda.envs import SUITES, TASKS  # noqa: F401  (imports are cheap; no rendering)
+def _agent_config(name: str, agent_configs: dict[str, type]) -> type:
+    if name not in agent_configs:
+        raise AldaError(f"unknown agent {name!r}; accepted: {', '.join(sorted(agent_configs))}")
+    return agent_configs[name]
 
+
+def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
+    t, e = cfg.train, cfg.env
     problems = []
     if e.frame_stack < 1:
         problems.append(f"env.frame_stack must be >= 1, got {e.frame_stack}")
@@ -273,10 +313,10 @@ def validate(cfg: Config) -> None:
         problems.append(f"train.time_limit_min must be >= 0 (0: no limit), got {t.time_limit_min}")
     if t.seed_steps < 1 and t.steps > 0:
         problems.append("train.seed_steps must be >= 1 (the buffer needs data before updates)")
-    bad_suites = [s for s in t.eval_suites if s not in SUITES]
+    bad_suites = [s for s in t.eval_suites if s not in suites]
     if bad_suites:
         problems.append(f"train.eval_suites: unknown suite {bad_suites[0]!r}; accepted: "
-                        f"{', '.join(SUITES)}")
+                        f"{', '.join(suites)}")
     if t.device not in ("auto", "cpu", "cuda") and not t.device.startswith("cuda:"):
         problems.append(f"train.device must be auto, cpu, cuda or cuda:N, got {t.device!r}")
     for key in ("colors", "videos"):

@@ -1,8 +1,17 @@
-"""Zero-shot evaluation: episodes with the mean action on each suite."""
+"""Zero-shot evaluation, in one place: episodes with the mean action on each suite, the
+random-policy and untrained-agent baselines, and the summary table of a run.
+
+One seed protocol everywhere (training, `alda eval`, workers): a run with seed S
+evaluates on environments built with seed `eval_seed(S)`, and evaluation episode i starts
+from reset(seed=eval_seed(S) + i). An evaluation at step N reads the weights that the
+checkpoint of step N holds, so `alda eval CHECKPOINT --suite X` reproduces the run's own
+eval.csv row for that step and suite.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -13,9 +22,15 @@ import numpy as np
 
 from alda.agents.base import Agent
 from alda.config import EnvConfig
+from alda.logger import CSVLog
 
 # Evaluation episodes use seeds far from the training episodes' seeds.
 EVAL_SEED_OFFSET = 1_000_000
+
+
+def eval_seed(run_seed: int) -> int:
+    """The seed of a run's evaluation environments and first evaluation episode."""
+    return run_seed + EVAL_SEED_OFFSET
 
 
 @dataclass
@@ -55,6 +70,9 @@ class RandomPolicy:
     def train(self, mode: bool = True) -> RandomPolicy:
         return self
 
+    def reset(self) -> None:
+        pass
+
 
 def run_episodes(agent: Agent | RandomPolicy, env: Any, episodes: int, seed: int,
                  sample: bool = False, video_path: str | Path | None = None,
@@ -68,6 +86,7 @@ def run_episodes(agent: Agent | RandomPolicy, env: Any, episodes: int, seed: int
     try:
         for i in range(first, first + episodes):
             obs, _ = env.reset(seed=seed + i)
+            agent.reset()
             frames = [obs[-3:]] if (video_path and i == first) else None
             total, done = 0.0, False
             while not done:
@@ -122,8 +141,17 @@ class Evaluator:
 
     def env(self, suite: str):
         if suite not in self.envs:
-            self.envs[suite] = make_suite_env(self.env_cfg, suite, self.seed + EVAL_SEED_OFFSET)
+            self.envs[suite] = make_suite_env(self.env_cfg, suite, eval_seed(self.seed))
         return self.envs[suite]
+
+    def random_baseline(self, episodes: int) -> list[SuiteResult]:
+        """Uniform random actions. The policy does not look at the pixels: with the same
+        episode seeds its returns are the same on every suite, so it is run once, on the
+        first suite."""
+        first = self.suites[0]
+        env = self.env(first)
+        policy = RandomPolicy(env.action_space.shape, seed=self.seed + 7)
+        return [SuiteResult(first, run_episodes(policy, env, episodes, eval_seed(self.seed)))]
 
     def evaluate(self, agent: Agent, episodes: int, video_dir: Path | None = None,
                  tag: str = "") -> list[SuiteResult]:
@@ -132,8 +160,8 @@ class Evaluator:
         results = []
         for suite in self.suites:
             video = video_dir / f"{tag}{suite}.mp4" if video_dir else None
-            returns = run_episodes(agent, self.env(suite), episodes,
-                                   self.seed + EVAL_SEED_OFFSET, video_path=video)
+            returns = run_episodes(agent, self.env(suite), episodes, eval_seed(self.seed),
+                                   video_path=video)
             results.append(SuiteResult(suite, returns))
         return results
 
@@ -143,7 +171,7 @@ class Evaluator:
             self.pool = ProcessPoolExecutor(self.workers,
                                             mp_context=multiprocessing.get_context("spawn"))
         weights = {k: v.detach().cpu() for k, v in agent.state_dict().items()}
-        spec = (type(agent).name, agent.obs_shape, agent.action_dim,
+        spec = (type(agent).name, type(agent).__module__, agent.obs_shape, agent.action_dim,
                 dataclasses.asdict(agent.config), weights)
         env_cfg = dataclasses.asdict(self.env_cfg)
         chunks = episode_chunks(episodes, self.workers)
@@ -179,17 +207,55 @@ def _worker_episodes(spec: tuple, env_cfg: dict[str, Any], suite: str, episodes:
     first .. first + episodes - 1 of one suite."""
     import torch
 
-    from alda.agents import agent_class
-    from alda.config import build_dataclass
+    from alda.agents import ensure_registered, make
 
     torch.set_num_threads(1)
-    name, obs_shape, action_dim, agent_cfg, weights = spec
-    cls = agent_class(name)
-    agent = cls(obs_shape, action_dim, build_dataclass(cls.config_class, agent_cfg))
+    name, module, obs_shape, action_dim, agent_cfg, weights = spec
+    ensure_registered(name, module)
+    agent = make(name, obs_shape, action_dim, agent_cfg)
     agent.load_state_dict(weights)
     cfg = EnvConfig(**env_cfg)
     key = f"{suite}:{sorted(env_cfg.items())}"
     if key not in _WORKER_ENVS:
-        _WORKER_ENVS[key] = make_suite_env(cfg, suite, seed + EVAL_SEED_OFFSET)
-    return run_episodes(agent, _WORKER_ENVS[key], episodes, seed + EVAL_SEED_OFFSET,
+        _WORKER_ENVS[key] = make_suite_env(cfg, suite, eval_seed(seed))
+    return run_episodes(agent, _WORKER_ENVS[key], episodes, eval_seed(seed),
                         video_path=video_path, first=first)
+
+
+# ------------------------------------------------------------------ a run's summary
+
+
+def summarize(run_dir: Path) -> dict[str, Any]:
+    """Per suite: the random policy's, the untrained agent's (step 0), the last and the
+    best evaluation return, from the run's eval.csv."""
+    rows = CSVLog(Path(run_dir) / "eval.csv").rows
+    suites: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        s = suites.setdefault(r["suite"], {})
+        mean, step = float(r["return_mean"]), int(float(r["step"]))
+        if r["policy"] == "random":
+            s["random"] = mean
+        elif step == 0:
+            s["untrained"] = mean
+        if r["policy"] == "agent":
+            s["final"], s["final_step"] = mean, step
+            s["best"] = max(s.get("best", -math.inf), mean)
+    # The random policy is blind to the suite (evaluated once): its return holds for all.
+    blind = next((s["random"] for s in suites.values() if "random" in s), None)
+    if blind is not None:
+        for s in suites.values():
+            s.setdefault("random", blind)
+    return {"suites": suites}
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    lines = ["| suite | random policy | untrained agent | final | best |",
+             "|---|---|---|---|---|"]
+
+    def f(v: Any) -> str:
+        return f"{v:.1f}" if isinstance(v, float) else "-"
+
+    for suite, s in summary["suites"].items():
+        lines.append(f"| {suite} | {f(s.get('random'))} | {f(s.get('untrained'))} | "
+                     f"{f(s.get('final'))} | {f(s.get('best'))} |")
+    return "\n".join(lines)

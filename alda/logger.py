@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,11 @@ class CSVLog:
 
     def truncate_after(self, step: int) -> None:
         """Drop rows logged after `step` (on resume from a checkpoint at `step`)."""
-        kept = [r for r in self.rows if int(float(r["step"])) <= step]
+        self.keep(lambda r: int(float(r["step"])) <= step)
+
+    def keep(self, wanted: Callable[[dict[str, Any]], bool]) -> None:
+        """Keep only the rows for which `wanted(row)` holds (the file is rewritten)."""
+        kept = [r for r in self.rows if wanted(r)]
         if len(kept) != len(self.rows):
             self.rows = kept
             self._rewrite()

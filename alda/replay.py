@@ -16,17 +16,44 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from alda.agents.base import Batch
+
+@dataclass
+class Batch:
+    """A replay sample. Frames stay uint8 until the agent scales them.
+
+    obs: (B, 3k, H, W) uint8 stack, newest frame last.
+    next_frame: (B, 3, H, W) uint8, the frame the action led to; the next observation
+        is `obs` shifted by one frame with `next_frame` appended (see `next_obs`).
+    action: (B, A) float32; reward: (B, 1) float32.
+    not_done: (B, 1) float32, 0 only at true terminations: a time-limit end still
+        bootstraps.
+    """
+
+    obs: torch.Tensor
+    next_frame: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+    not_done: torch.Tensor
+
+    @property
+    def next_obs(self) -> torch.Tensor:
+        return torch.cat([self.obs[:, 3:], self.next_frame], dim=1)
+
+    def to(self, device: torch.device | str) -> Batch:
+        return Batch(*(getattr(self, f).to(device, non_blocking=True) for f in
+                       ("obs", "next_frame", "action", "reward", "not_done")))
 
 
 class ReplayBuffer:
     def __init__(self, capacity: int, frame_shape: tuple[int, int, int], action_dim: int,
-                 frame_stack: int = 3, seed: int = 0):
+                 frame_stack: int = 3, seed: int = 0, batch_size: int = 128):
         if capacity < frame_stack + 1:
             raise ValueError(f"capacity must be at least frame_stack + 1, got {capacity}")
         self.capacity = int(capacity)
@@ -43,6 +70,7 @@ class ReplayBuffer:
         self.has_next = np.zeros((capacity,), dtype=np.bool_)
         self.total = 0  # frames ever written; slot = position % capacity
         self.rng = np.random.default_rng(seed)
+        self.batch_size = int(batch_size)  # what `sample()` draws when not told (the run's)
 
     # ------------------------------------------------------------------ writing
     def _write_frame(self, frame: np.ndarray, step: int) -> None:
@@ -100,8 +128,13 @@ class ReplayBuffer:
         stack = self.frames[src % self.capacity]  # (N, k, 3, H, W)
         return stack.reshape(len(pos), k * self.frame_shape[0], *self.frame_shape[1:])
 
-    def sample(self, batch_size: int) -> Batch:
-        pos = self.sample_positions(batch_size)
+    def newest_is_episode_start(self) -> bool:
+        """Whether the newest stored frame is an episode's reset frame."""
+        return self.total > 0 and int(self.episode_step[(self.total - 1) % self.capacity]) == 0
+
+    def sample(self, batch_size: int | None = None) -> Batch:
+        """A batch of transitions drawn uniformly (`batch_size` or the buffer's own)."""
+        pos = self.sample_positions(batch_size or self.batch_size)
         slot = pos % self.capacity
         return Batch(
             obs=torch.from_numpy(self.stacks(pos)),
@@ -136,6 +169,16 @@ class ReplayBuffer:
                 "frame_shape": list(self.frame_shape), "action_dim": self.action_dim,
                 "rng": self.rng.bit_generator.state}
         (directory / "meta.json").write_text(json.dumps(meta))
+
+    def save_atomic(self, directory: str | Path) -> None:
+        """`save` into a temporary directory renamed into place: `directory` only ever
+        holds a complete buffer."""
+        directory = Path(directory)
+        tmp = directory.with_suffix(".buffer.tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        self.save(tmp)
+        shutil.rmtree(directory, ignore_errors=True)
+        tmp.rename(directory)
 
     def load(self, directory: str | Path) -> None:
         directory = Path(directory)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import os
 import platform
+from pathlib import Path
 
 from alda.errors import AldaError
 
@@ -61,3 +62,13 @@ def tune_allocator() -> bool:
 def allocator_state() -> str:
     """"tuned", or "default" (glibc's or the platform's own allocator settings)."""
     return "tuned" if _state["tuned"] else "default"
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()

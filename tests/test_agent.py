@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from alda.agents import ALDAConfig, Batch, make
+from alda.agents import ALDAConfig, make
 from alda.agents.base import soft_update
-from alda.agents.sac_alda import soft_td_target
+from alda.agents.sac import soft_td_target
 from alda.networks import HistoryEncoder, fold_frames, unfold_latents
+from alda.replay import Batch
 
 OBS = (9, 64, 64)
 
@@ -98,8 +99,7 @@ def test_history_encoder_shapes():
 def test_critic_loss_sends_no_gradient_into_the_encoder(agent):
     agent.zero_grad(set_to_none=True)
     batch = random_batch()
-    z_obs, z_next, _ = agent._latents(batch)
-    loss, _ = agent.critic_loss(batch, z_obs, z_next)
+    loss, _ = agent.critic_loss(batch, agent.encode(batch))
     loss.backward()
     assert not has_grad(agent.encoder)
     assert has_grad(agent.critic) and has_grad(agent.critic_projection)
@@ -109,8 +109,7 @@ def test_critic_loss_sends_no_gradient_into_the_encoder(agent):
 
 def test_actor_loss_trains_only_actor_and_its_projection(agent):
     agent.zero_grad(set_to_none=True)
-    z_obs, _, _ = agent._latents(random_batch())
-    loss, alpha_loss, _ = agent.actor_loss(z_obs)
+    loss, alpha_loss, _ = agent.actor_loss(agent.encode(random_batch()))
     loss.backward()
     trained = {n.split(".")[0] for n, p in agent.named_parameters()
                if p.grad is not None and p.grad.abs().sum() > 0}
@@ -120,8 +119,7 @@ def test_actor_loss_trains_only_actor_and_its_projection(agent):
 def test_alda_loss_trains_encoder_and_decoder_not_codebook(agent):
     agent.zero_grad(set_to_none=True)
     batch = random_batch()
-    _, _, z_new = agent._latents(batch)
-    loss, metrics = agent.alda_loss(batch, z_new)
+    loss, metrics = agent.alda_loss(batch, agent.encode(batch).z_new)
     loss.backward()
     trained = {n.split(".")[0] for n, p in agent.named_parameters()
                if p.grad is not None and p.grad.abs().sum() > 0}
@@ -134,13 +132,13 @@ def test_codebook_fixed_without_quantisation_and_moves_with_it():
     plain = make("alda", OBS, 2)
     before = plain.latent.codebook.detach().clone()
     for step in range(2):
-        plain.update(random_batch(seed=step), step)
+        plain.update_batch(random_batch(seed=step), step)
     assert torch.equal(plain.latent.codebook, before)  # the critic's gradient was cleared
 
     torch.manual_seed(0)
     quant = make("alda", OBS, 2, {"quantization_weight": 0.01})
     for step in range(2):
-        quant.update(random_batch(seed=step), step)
+        quant.update_batch(random_batch(seed=step), step)
     assert not torch.equal(quant.latent.codebook, before)
 
 
@@ -204,11 +202,11 @@ def test_update_schedule_actor_and_targets_every_second_step():
     a = make("alda", OBS, 2)
     actor_before = [p.clone() for p in a.actor.parameters()]
     target_before = [p.clone() for p in a.critic_target.parameters()]
-    m = a.update(random_batch(), step=1)  # odd step: critic and ALDA only
+    m = a.update_batch(random_batch(), step=1)  # odd step: critic and ALDA only
     assert "actor_loss" not in m
     assert all(torch.equal(p, q) for p, q in zip(a.actor.parameters(), actor_before))
     assert all(torch.equal(p, q) for p, q in zip(a.critic_target.parameters(), target_before))
-    m = a.update(random_batch(), step=2)
+    m = a.update_batch(random_batch(), step=2)
     assert "actor_loss" in m
     assert not all(torch.equal(p, q) for p, q in zip(a.actor.parameters(), actor_before))
 
@@ -227,9 +225,9 @@ def test_one_encoder_pass_equals_separate_passes():
     grads = []
     for agent in (fast, slow):
         torch.manual_seed(1)
-        z_obs, z_next, z_new = agent._latents(batch)
-        c_loss, _ = agent.critic_loss(batch, z_obs, z_next)
-        a_loss, _ = agent.alda_loss(batch, z_new)
+        encoded = agent.encode(batch)
+        c_loss, _ = agent.critic_loss(batch, encoded)
+        a_loss, _ = agent.alda_loss(batch, encoded.z_new)
         (c_loss + a_loss).backward()
         grads.append({n: p.grad.clone() for n, p in agent.named_parameters()
                       if p.grad is not None})
@@ -239,9 +237,9 @@ def test_one_encoder_pass_equals_separate_passes():
     # Whole updates (actor step included): same metrics, same parameters after.
     for step in range(2):
         torch.manual_seed(10 + step)
-        m_fast = fast.update(batch, step)
+        m_fast = fast.update_batch(batch, step)
         torch.manual_seed(10 + step)
-        m_slow = slow.update(batch, step)
+        m_slow = slow.update_batch(batch, step)
         assert m_fast.keys() == m_slow.keys()
         for k in m_fast:
             assert m_fast[k] == pytest.approx(m_slow[k], rel=1e-4, abs=1e-6), k
@@ -282,9 +280,9 @@ def paired_agents(config: dict) -> tuple:
 def paired_updates(ref, fast, batch: Batch, step: int) -> tuple[dict, dict]:
     """One update of each agent on the same batch with the same sampling noise."""
     torch.manual_seed(3 + step)
-    m_ref = ref.update(copy.deepcopy(batch), step)
+    m_ref = ref.update_batch(copy.deepcopy(batch), step)
     torch.manual_seed(3 + step)
-    return m_ref, fast.update(copy.deepcopy(batch), step)
+    return m_ref, fast.update_batch(copy.deepcopy(batch), step)
 
 
 def test_bf16_autocast_matches_fp32_losses():
@@ -302,16 +300,7 @@ def test_bf16_compiled_matches_fp32_losses():
     m32, m16 = paired_updates(fp32, fast, random_batch(b=8), 0)
     for k in ("critic_loss", "bce", "actor_loss"):
         assert m16[k] == pytest.approx(m32[k], rel=0.05, abs=0.02), k
-    assert len(fast._compiled) == 3
-
-
-def test_channels_last_matches_fp32_losses():
-    ref, cl = paired_agents({"channels_last": True})
-    assert cl.encoder.convs[0].weight.is_contiguous(memory_format=torch.channels_last)
-    m_ref, m_cl = paired_updates(ref, cl, random_batch(b=8), 0)
-    # Only the memory layout differs: the same numbers up to float summation order.
-    for k in m_ref:
-        assert m_cl[k] == pytest.approx(m_ref[k], rel=1e-4, abs=1e-5), k
+    assert len(fast.fast._compiled) == 3
 
 
 def test_channels_last_layers_match_fp32_and_run_in_channels_last():
@@ -352,6 +341,6 @@ def test_torch_compile_matches_eager_and_keeps_the_state_dict():
             assert m_fast[k] == pytest.approx(m_ref[k], rel=1e-3, abs=1e-4), (step, k)
     # The compiled views were used (online encoder, target encoder, decoder) and stay out of
     # the module tree: checkpoints of compiled and eager agents are interchangeable.
-    assert len(fast._compiled) == 3
+    assert len(fast.fast._compiled) == 3
     assert fast.state_dict().keys() == ref.state_dict().keys()
     ref.load_state_dict(fast.state_dict())  # strict: same names, same shapes

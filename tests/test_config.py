@@ -2,8 +2,9 @@
 
 import pytest
 
-from alda.config import load_preset, make_config, preset_names
+from alda.config import load_preset, preset_names
 from alda.errors import AldaError
+from alda.train import make_config
 
 
 def test_presets_resolve_and_match_the_paper():

@@ -81,7 +81,7 @@ if sys.argv[1] == "tune":
 from alda.agents import make
 from alda.replay import ReplayBuffer
 rng = np.random.default_rng(0)
-buf = ReplayBuffer(100, (3, 64, 64), 2, 3, seed=0)
+buf = ReplayBuffer(100, (3, 64, 64), 2, 3, seed=0, batch_size=16)
 buf.add_first(rng.integers(0, 256, (9, 64, 64), dtype=np.uint8))
 for i in range(40):
     frame = rng.integers(0, 256, (9, 64, 64), dtype=np.uint8)
@@ -89,7 +89,7 @@ for i in range(40):
 torch.manual_seed(0)
 agent = make("alda", (9, 64, 64), 2)
 for s in range(3):
-    agent.update(buf.sample(16), s)
+    agent.update(buf, s)
 h = hashlib.sha256()
 for p in agent.state_dict().values():
     h.update(p.detach().contiguous().numpy().tobytes())

@@ -15,9 +15,8 @@ import torch
 
 from alda.checkpoint import load_checkpoint
 from alda.cli import main
-from alda.config import make_config
 from alda.errors import AldaError
-from alda.train import DivergenceError, Trainer
+from alda.train import DivergenceError, Trainer, make_config
 
 # 40 agent steps per episode (action repeat 25), 32x32 frames, small heads: seconds a run.
 TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
@@ -76,8 +75,8 @@ def test_nan_loss_stops_with_a_diagnostic_and_keeps_the_checkpoint(tmp_path, mon
     trainer = Trainer(cfg, tmp_path / "run", quiet=True)
     original = trainer.agent.update
 
-    def poisoned(batch, step):
-        metrics = original(batch, step)
+    def poisoned(replay, step):
+        metrics = original(replay, step)
         if step >= 50:
             metrics["critic_loss"] = float("nan")
         return metrics

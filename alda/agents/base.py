@@ -6,48 +6,28 @@ from __future__ import annotations
 import abc
 import contextlib
 from collections.abc import Iterator
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
-
-@dataclass
-class Batch:
-    """A replay sample. Frames stay uint8 until the agent scales them.
-
-    obs: (B, 3k, H, W) uint8 stack, newest frame last.
-    next_frame: (B, 3, H, W) uint8, the frame the action led to; the next observation
-        is `obs` shifted by one frame with `next_frame` appended (see `next_obs`).
-    action: (B, A) float32; reward: (B, 1) float32.
-    not_done: (B, 1) float32, 0 only at true terminations: a time-limit end still
-        bootstraps.
-    """
-
-    obs: torch.Tensor
-    next_frame: torch.Tensor
-    action: torch.Tensor
-    reward: torch.Tensor
-    not_done: torch.Tensor
-
-    @property
-    def next_obs(self) -> torch.Tensor:
-        return torch.cat([self.obs[:, 3:], self.next_frame], dim=1)
-
-    def to(self, device: torch.device | str) -> Batch:
-        return Batch(*(getattr(self, f).to(device, non_blocking=True) for f in
-                       ("obs", "next_frame", "action", "reward", "not_done")))
+from alda.replay import ReplayBuffer
 
 
 class Agent(nn.Module, abc.ABC):
     """An off-policy pixel agent.
 
     Subclasses define `name`, `config_class` (a dataclass validated by `alda.config`),
-    build their networks and optimisers in `__init__`, and implement `act` and `update`.
-    The module's `state_dict` holds every network; `optimizers()` names every optimiser,
-    so checkpoints and resume need nothing agent-specific.
+    build their networks and optimisers in `__init__`, and implement `act`, `update` and
+    `optimizers`. The module's `state_dict` holds every network; `optimizers()` names
+    every optimiser, so checkpoints and resume need nothing agent-specific. Register a new
+    agent with `alda.agents.register`.
+
+    The training loop calls, in order: `reset()` at every episode start (training and
+    evaluation), `act` every step, the pre-training phase once when the random seed phase
+    ends (`pretrain_length` calls of `pretrain_update`), then `update(replay, step)` once
+    per agent step; the agent pulls what it needs from the replay buffer.
     """
 
     name: ClassVar[str]
@@ -68,9 +48,24 @@ class Agent(nn.Module, abc.ABC):
         """Action(s) in [-1, 1] for uint8 observation(s) (3k, H, W) or (N, 3k, H, W):
         a policy sample when `sample`, else the mean action (evaluation)."""
 
+    def reset(self) -> None:
+        """Called at every episode start, in training and evaluation: agents that keep
+        state while acting (a recurrent filter, say) clear it here."""
+
     @abc.abstractmethod
-    def update(self, batch: Batch, step: int) -> dict[str, float]:
-        """One gradient update on `batch` at agent step `step`; returns scalar metrics."""
+    def update(self, replay: ReplayBuffer, step: int) -> dict[str, float]:
+        """One gradient update at agent step `step`, on data the agent samples from
+        `replay` (transitions, sequences, several views...); returns scalar metrics."""
+
+    def pretrain_length(self, seed_updates: int) -> int:
+        """Updates of the pre-training phase that runs once when the seed phase ends.
+        Default: the seed-update burst, `train.seed_updates` ordinary updates."""
+        return seed_updates
+
+    def pretrain_update(self, replay: ReplayBuffer, step: int, index: int) -> dict[str, float]:
+        """Update `index` of the pre-training phase (the loop logs, checkpoints and resumes
+        the phase by index). Default: an ordinary update at the seed phase's last step."""
+        return self.update(replay, step)
 
     @abc.abstractmethod
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:

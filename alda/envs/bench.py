@@ -8,23 +8,13 @@ where episodes end, as in training and evaluation. Construction is not timed.
 from __future__ import annotations
 
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
 from alda.envs.suites import SUITES, check_suite, make_env
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+from alda.runtime import cpu_model
 
 
 def bench(
