@@ -70,11 +70,14 @@ class TrainConfig:
     time_limit_min: float = option(0.0, "stop at the first episode end past this many "
                                    "minutes of training wall-clock, summed over resumes, "
                                    "then evaluate and checkpoint (0: no limit)")
+    analysis_frames: int = option(0, "at the end, `alda analyze` the last step on this many "
+                                  "frames of the mean policy into analysis/ (0: none)")
 
 
 @dataclass
 class Config:
     agent_name: str = option("alda", "registered agent (alda.agents.AGENTS)")
+    note: str = option("", "one line shown with the run's summary")
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     agent: dict[str, Any] = field(default_factory=dict)  # validated by the agent's config class
@@ -227,7 +230,8 @@ def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
 
 def _resolve_key(key: str, agent_keys: list[str]) -> str:
     """Allow a bare leaf name (`steps=1000`) when exactly one section has it."""
-    if "." in key or key == "agent_name":
+    top_level = {f.name for f in dataclasses.fields(Config)} - {"env", "train", "agent"}
+    if "." in key or key in top_level:  # agent_name, note
         return key
     owners = [s for s, cls in (("env", EnvConfig), ("train", TrainConfig))
               if key in {f.name for f in dataclasses.fields(cls)}]
@@ -304,8 +308,9 @@ def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
                 "log_every", "keep_checkpoints"):
         if getattr(t, key) < 1:
             problems.append(f"train.{key} must be >= 1, got {getattr(t, key)}")
-    if t.seed_steps < 0 or t.eval_episodes < 0 or t.eval_workers < 0:
-        problems.append("train.seed_steps, eval_episodes and eval_workers must be >= 0")
+    if min(t.seed_steps, t.eval_episodes, t.eval_workers, t.analysis_frames) < 0:
+        problems.append("train.seed_steps, eval_episodes, eval_workers and analysis_frames "
+                        "must be >= 0")
     if t.batch_size > t.buffer_capacity:
         problems.append(f"train.batch_size ({t.batch_size}) is larger than "
                         f"train.buffer_capacity ({t.buffer_capacity})")

@@ -32,7 +32,14 @@ from alda.config import Config, to_dict
 from alda.config import make_config as _make_config
 from alda.envs import SUITES
 from alda.errors import AldaError
-from alda.evaluate import Evaluator, SuiteResult, make_suite_env, summarize, summary_table
+from alda.evaluate import (
+    Evaluator,
+    SuiteResult,
+    eval_seed,
+    make_suite_env,
+    summarize,
+    summary_table,
+)
 from alda.logger import CSVLog, Progress, TensorBoard, format_duration
 from alda.plots import plot_curves
 from alda.replay import ReplayBuffer
@@ -470,15 +477,32 @@ class Trainer:
             summary["stopped_by_time_limit"] = {
                 "step": self.state.step, "time_limit_min": self.cfg.train.time_limit_min}
         summary["wall_clock"] = format_duration(self._elapsed())
+        lines = [summary_table(summary)]
+        if self.cfg.train.analysis_frames:
+            files = self._analyze()
+            summary["analysis"] = files
+            lines.append(f"\nanalysis/ (alda analyze of step {self.state.step}): "
+                         + ", ".join(files))
+        if self.cfg.note:
+            lines.append(f"\n{self.cfg.note}")
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        table = summary_table(summary)
-        (self.run_dir / "summary.md").write_text(table + "\n")
+        text = "\n".join(lines)
+        (self.run_dir / "summary.md").write_text(text + "\n")
         plot_curves(self.run_dir, title=f"{self.cfg.agent_name} on {self.cfg.env.task}")
         if not self.quiet:
-            print(table)
+            print(text)
             print(f"run directory: {self.run_dir} (curves.png, train.csv, eval.csv, "
                   "checkpoints/)")
         return summary
+
+    def _analyze(self) -> list[str]:
+        """What `alda analyze` writes, for the agent as the run ends, into analysis/."""
+        from alda.analysis import analyze
+
+        out = analyze(self.agent.eval(), self.env, self.run_dir / "analysis",
+                      frames=self.cfg.train.analysis_frames, seed=eval_seed(self.cfg.train.seed),
+                      quiet=self.quiet)
+        return out["files"]
 
 
 __all__ = ["DivergenceError", "Schedule", "TrainLog", "TrainState", "Trainer", "agent_class",

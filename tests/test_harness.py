@@ -181,3 +181,25 @@ def test_pretraining_phase_stopped_midway_resumes_exactly(tmp_path, monkeypatch)
         assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
                [{k: v for k, v in r.items() if k not in drop} for r in b], name
     assert [int(r["update"]) for r in rows(tmp_path / "full" / "pretrain.csv")] == [2, 4, 6]
+
+
+def test_help_config_lists_every_key_with_its_default_and_description(capsys):
+    assert main(["train", "--help-config"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "agent.channels_last_layers = []  # conv layers run in NHWC inside the NCHW " \
+           "stacks (alda bench --tune-layers says which)" in out
+    assert any(line.startswith("train.eval_suites = ['train', 'color_hard', 'distracting_cs']")
+               for line in out)
+    keys = [line.split(" = ")[0] for line in out]
+    assert len(keys) == len(set(keys)) and all("#" in line for line in out[1:])
+    assert not any("MISSING" in line for line in out)
+
+
+def test_layering_config_imports_no_agents_and_nothing_probes_gl_at_import():
+    import subprocess
+    import sys
+
+    code = ("import sys, alda.config; bad = [m for m in ('alda.agents', 'alda.envs') "
+            "if m in sys.modules]; assert not bad, bad; import alda.train, alda.cli; "
+            "assert 'dm_control' not in sys.modules and 'OpenGL' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -35,9 +35,16 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 
 def test_tiny_run_writes_a_complete_run_directory(tmp_path):
-    cfg = tiny("train.steps=80", "train.eval_every=40", "train.checkpoint_every=40")
+    cfg = tiny("train.steps=80", "train.eval_every=40", "train.checkpoint_every=40",
+               "train.analysis_frames=20", "note=Solve it with the learning preset.")
     summary = Trainer(cfg, tmp_path / "run", quiet=True).run()
     run = tmp_path / "run"
+    # The run ends with the analysis of its last step and the preset's note.
+    for name in ("reconstructions.png", "traversals.png", "q_values.png", "state_probe.csv"):
+        assert (run / "analysis" / name).is_file(), name
+    text = (run / "summary.md").read_text()
+    assert "analysis/ (alda analyze of step 80)" in text
+    assert text.rstrip().endswith("Solve it with the learning preset.")
     for name in ("config.yaml", "meta.json", "train.csv", "eval.csv", "curves.png",
                  "summary.md", "summary.json"):
         assert (run / name).is_file(), name
