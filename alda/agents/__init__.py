@@ -15,7 +15,9 @@ from typing import Any
 
 import torch
 
+from alda.agents.alda_cg import ALDACriticGradients
 from alda.agents.base import Agent
+from alda.agents.pixel_sac import PixelSAC
 from alda.agents.sac import SAC, SACConfig
 from alda.agents.sac_alda import SACALDA, ALDAConfig
 from alda.config import Config, build_dataclass
@@ -32,7 +34,8 @@ def register(cls: type[Agent]) -> type[Agent]:
     return cls
 
 
-register(SACALDA)
+for _cls in (SACALDA, PixelSAC, ALDACriticGradients):
+    register(_cls)
 
 
 def agent_class(name: str) -> type[Agent]:

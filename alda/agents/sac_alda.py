@@ -102,7 +102,7 @@ class Latents:
     batch: Batch
     z_obs: torch.Tensor
     z_next: torch.Tensor
-    z_new: torch.Tensor
+    z_new: torch.Tensor | None  # None where an agent encodes it later (alda_cg)
 
 
 class SACALDA(SAC):
@@ -129,7 +129,7 @@ class SACALDA(SAC):
         # the ALDA step clears); the association reads a detached encoder output, so the
         # critic never reaches the encoder.
         self.build_sac(init=(self.encoder, self.decoder, self.history_encoder),
-                       critic_trains=self.history_encoder.parameters())
+                       critic_trains=self.critic_trains())
         convs = self.conv_layers()
         for name in c.channels_last_layers:
             run_in_channels_last(convs[name])
@@ -147,6 +147,10 @@ class SACALDA(SAC):
             lr=c.encoder_lr, weight_decay=c.encoder_weight_decay)
         self.latent_optimizer = fused_optimizer(torch.optim.Adam, self.latent.parameters(),
                                                 lr=c.latent_lr)
+
+    def critic_trains(self) -> list[torch.nn.Parameter]:
+        """What the critic's loss trains in the representation: the history encoder."""
+        return list(self.history_encoder.parameters())
 
     def conv_layers(self) -> dict[str, torch.nn.Module]:
         """The online encoder's and decoder's convolutions, by name ("encoder.convs.0")."""

@@ -1,7 +1,12 @@
 # `alda train` with no arguments: a complete small experiment on a 2-core CPU in well
 # under 15 minutes, no dataset needed (colour presets and videos are the built-in ones).
 # Same agent and losses as the paper; smaller batch, fewer steps, coarser action repeat.
+# Fifteen CPU minutes do not solve the task (the untrained agent's near-zero constant
+# action already scores well on cartpole-balance); the run ends with the analysis of its
+# last step (reconstructions, latent traversals, codebook usage, the critic's values) and
+# a note on the preset that does solve it.
 agent_name: alda
+note: "15 CPU minutes do not solve cartpole-balance. The learning preset does, in 120 minutes on a 2-core CPU: alda train --config cartpole_balance_cpu (results: docs/results/README.md)."
 env:
   task: cartpole-balance
   action_repeat: 8
@@ -16,4 +21,5 @@ train:
   eval_suites: [train, color_hard, distracting_cs]
   checkpoint_every: 500
   log_every: 100
+  analysis_frames: 300
 agent: {}

@@ -1,0 +1,81 @@
+"""Pixel SAC, the comparison's lower bound: SAC+ALDA's convolutional encoder, frame
+folding and history encoder, without the decoder, the association or any auxiliary
+loss. The critic's loss trains the encoder and the history encoder (as SAC from pixels
+does); the actor reads the detached embedding. Same SAC core and hyperparameters as ALDA
+(docs/method.md), so the two differ only in the representation.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from alda.agents.sac import SAC, SACConfig
+from alda.config import option
+from alda.fastpath import FastPath
+from alda.networks import Encoder, HistoryEncoder, fold_frames, unfold_latents
+from alda.replay import Batch
+
+
+@dataclass
+class PixelSACConfig(SACConfig):
+    num_latents: int = option(12, "encoder outputs per frame (as ALDA's latents)")
+    precision: Literal["fp32", "bf16"] = option("fp32", "encoder precision (bf16: bfloat16 "
+                                                "autocast)")
+    compile: Literal["off", "default", "reduce-overhead"] = option(
+        "off", "torch.compile of the encoder in updates")
+
+    def validate(self) -> None:
+        super().validate()
+        if self.num_latents < 4:
+            raise ValueError(f"impossible value for agent.num_latents: {self.num_latents}")
+
+
+class PixelSAC(SAC):
+    name = "sac"
+    config_class = PixelSACConfig
+    config: PixelSACConfig
+
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
+                 config: PixelSACConfig | None = None):
+        config = config or PixelSACConfig()
+        super().__init__(obs_shape, action_dim, config)
+        c = config
+        if obs_shape[0] % 3:
+            raise ValueError(f"obs_shape must be (3*frame_stack, H, W), got {obs_shape}")
+        self.frame_stack = obs_shape[0] // 3
+        self.fast = FastPath(c.precision, c.compile)
+        self.encoder = Encoder(c.num_latents, obs_shape[-1])
+        self.history_encoder = HistoryEncoder(c.num_latents, self.frame_stack, c.embedding_size)
+        # The critic trains the whole representation.
+        self.build_sac(init=(self.encoder, self.history_encoder),
+                       critic_trains=[*self.encoder.parameters(),
+                                      *self.history_encoder.parameters()])
+        self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
+        self.history_encoder_target = copy.deepcopy(self.history_encoder).requires_grad_(False)
+
+    def encode_stack(self, obs: torch.Tensor, target: bool = False,
+                     compiled: bool = True) -> torch.Tensor:
+        """uint8 stacks (B, 3k, H, W) -> encoder outputs (B, k, L)."""
+        encoder = self.encoder_target if target else self.encoder
+        return unfold_latents(self.fast.encode(encoder, fold_frames(obs), compiled),
+                              self.frame_stack)
+
+    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.history_encoder(self.encode_stack(obs, compiled=False))
+
+    def embed(self, batch: Batch, role: str) -> torch.Tensor:
+        if role == "target":
+            return self.history_encoder_target(self.encode_stack(batch.next_obs, target=True))
+        if role == "actor":  # read after the critic step; the core detaches it
+            with torch.no_grad():
+                return self.history_encoder(self.encode_stack(batch.obs))
+        obs = batch.next_obs if role == "next" else batch.obs
+        return self.history_encoder(self.encode_stack(obs))
+
+    def representation_targets(self) -> list[tuple[torch.nn.Module, torch.nn.Module]]:
+        return [(self.encoder, self.encoder_target),
+                (self.history_encoder, self.history_encoder_target)]

@@ -1,0 +1,82 @@
+"""The agents beside ALDA: what makes each that agent, and that every registered agent
+trains end to end, checkpoints and resumes through the shared harness."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from alda.agents import AGENTS, make
+from alda.replay import Batch
+from alda.train import Trainer, make_config
+
+OBS = (9, 64, 64)
+SMALL = {"hidden_dim": 32, "embedding_size": 32}
+BUILT_IN = ("alda", "sac", "alda_cg")
+
+
+def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
+    g = torch.Generator().manual_seed(seed)
+    return Batch(obs=torch.randint(0, 256, (b, *OBS), generator=g, dtype=torch.uint8),
+                 next_frame=torch.randint(0, 256, (b, 3, 64, 64), generator=g,
+                                          dtype=torch.uint8),
+                 action=torch.rand(b, action_dim, generator=g) * 2 - 1,
+                 reward=torch.rand(b, 1, generator=g), not_done=torch.ones(b, 1))
+
+
+def trained_by(agent, loss: torch.Tensor) -> set[str]:
+    agent.zero_grad(set_to_none=True)
+    loss.backward()
+    return {n.split(".")[0] for n, p in agent.named_parameters()
+            if p.grad is not None and p.grad.abs().sum() > 0}
+
+
+def test_pixel_sac_has_no_decoder_and_its_critic_trains_the_encoder():
+    torch.manual_seed(0)
+    agent = make("sac", OBS, 2, SMALL)
+    assert not hasattr(agent, "decoder") and not hasattr(agent, "latent")
+    batch = random_batch()
+    loss, _ = agent.critic_loss(batch, agent.encode(batch))
+    assert trained_by(agent, loss) == {"encoder", "history_encoder", "critic",
+                                       "critic_projection"}
+    loss, _, _ = agent.actor_loss(agent.encode(batch))
+    assert trained_by(agent, loss) == {"actor", "actor_projection"}
+    critic_params = {id(p) for g in agent.critic_optimizer.param_groups for p in g["params"]}
+    assert {id(p) for p in agent.encoder.parameters()} <= critic_params
+
+
+def test_critic_gradient_reaches_the_encoder_in_alda_cg_and_not_in_alda():
+    batch = random_batch()
+    torch.manual_seed(0)
+    alda = make("alda", OBS, 2, SMALL)
+    torch.manual_seed(0)
+    cg = make("alda_cg", OBS, 2, SMALL)
+    loss, _ = alda.critic_loss(batch, alda.encode(batch))
+    assert "encoder" not in trained_by(alda, loss)
+    loss, _ = cg.critic_loss(batch, cg.encode(batch))
+    assert {"encoder", "history_encoder", "critic"} <= trained_by(cg, loss)
+    critic_params = {id(p) for g in cg.critic_optimizer.param_groups for p in g["params"]}
+    assert {id(p) for p in cg.encoder.parameters()} <= critic_params
+    # Whole updates run (the ALDA loss re-encodes after the critic has stepped the
+    # encoder), and the encoder moves under both losses.
+    before = [p.clone() for p in cg.encoder.parameters()]
+    for step in range(2):
+        m = cg.update_batch(random_batch(seed=step), step)
+        assert np.isfinite(list(m.values())).all() and m["bce"] > 0
+    assert not all(torch.equal(a, b) for a, b in zip(before, cg.encoder.parameters()))
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
+    assert name in AGENTS
+    common = [f"agent_name={name}", "env.action_repeat=25", "env.image_size=32",
+              "train.seed_steps=20", "train.seed_updates=1", "train.batch_size=4",
+              "train.eval_episodes=0", "train.log_every=10", "train.threads=1",
+              "train.checkpoint_every=20", "agent.hidden_dim=16", "agent.embedding_size=16"]
+    run = tmp_path / name
+    Trainer(make_config("cpu", common + ["train.steps=21"]), run, quiet=True).run()
+    cfg = make_config("cpu", common + ["train.steps=22"])
+    Trainer(cfg, run, resume=True, quiet=True).run()
+    state = torch.load(sorted((run / "checkpoints").glob("step_*.pt"))[-1], weights_only=True)
+    assert state["agent_name"] == name and state["step"] == 22 and state["updates"] == 2
