@@ -80,10 +80,12 @@ def collect(agent: Agent, env: Any, frames: int, seed: int = 0) -> dict[str, np.
         data["z"] = z.cpu().numpy()
         # (N, k*L): the stack's continuous latents (and their association), oldest first
         data["z_stack"] = z_stack.flatten(1).cpu().numpy()
-        if has_association(agent):
+        if isinstance(getattr(agent, "latent", None), torch.nn.Module):
+            # What the latent model makes of them (associated, quantised, rectified...)
             data["z_d"] = agent.latent(z).cpu().numpy()
-            data["codes"] = agent.latent.weights(z).argmax(-1).cpu().numpy()
             data["z_d_stack"] = agent.latent(z_stack).flatten(1).cpu().numpy()
+        if has_association(agent):
+            data["codes"] = agent.latent.weights(z).argmax(-1).cpu().numpy()
     return data
 
 

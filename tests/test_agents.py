@@ -13,7 +13,7 @@ from alda.train import Trainer, make_config
 
 OBS = (9, 64, 64)
 SMALL = {"hidden_dim": 32, "embedding_size": 32}
-BUILT_IN = ("alda", "sac", "alda_cg")
+BUILT_IN = ("alda", "sac", "alda_cg", "qlae", "bioae")
 
 
 def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
@@ -80,3 +80,56 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     Trainer(cfg, run, resume=True, quiet=True).run()
     state = torch.load(sorted((run / "checkpoints").glob("step_*.pt"))[-1], weights_only=True)
     assert state["agent_name"] == name and state["step"] == 22 and state["updates"] == 2
+
+
+def test_qlae_quantises_by_argmin_and_its_two_losses_train_codebook_and_encoder():
+    from alda.agents.qlae import QuantizedLatent
+
+    q = QuantizedLatent(num_latents=2, values_per_latent=5)  # codebook -1, -0.5, 0, 0.5, 1
+    z = torch.tensor([[0.2, -0.8], [0.3, 0.9]], requires_grad=True)
+    assert torch.equal(q(z), torch.tensor([[0.0, -1.0], [0.5, 1.0]]))
+    assert torch.equal(q.weights(z)[0, 0], torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0]))
+    # Straight-through: the value of z_q, the gradient of z.
+    zq = q(z)
+    out = q.straight_through(z, zq)
+    assert torch.equal(out, zq)
+    (out * torch.tensor([[1.0, 2.0], [3.0, 4.0]])).sum().backward()
+    assert torch.equal(z.grad, torch.tensor([[1.0, 2.0], [3.0, 4.0]]))
+
+    torch.manual_seed(0)
+    agent = make("qlae", OBS, 2, SMALL)
+    assert agent.config.quantization_weight == 0.01 and agent.config.commitment_weight == 0.01
+    batch = random_batch()
+    z_new = agent.encode(batch).z_new
+    loss, metrics = agent.alda_loss(batch, z_new)
+    assert {"quantization", "commitment", "bce"} <= set(metrics)
+    assert trained_by(agent, loss) == {"encoder", "decoder", "latent"}  # codebook moves
+    # A zero quantisation weight would leave the codebook fixed: refused.
+    from alda.errors import AldaError
+
+    with pytest.raises(AldaError, match="codebook never moves"):
+        make("qlae", OBS, 2, {"quantization_weight": 0.0})
+
+
+def test_bioae_latents_are_non_negative_and_its_energies_are_the_papers():
+    torch.manual_seed(0)
+    agent = make("bioae", OBS, 2, SMALL)
+    assert not list(agent.latent.parameters()) and "latent" not in agent.optimizers()
+    z = torch.tensor([[-1.0, 2.0, 0.5]])
+    assert torch.equal(agent.latent(z), torch.tensor([[0.0, 2.0, 0.5]]))
+    batch = random_batch()
+    z_new = agent.encode(batch).z_new
+    loss, m = agent.alda_loss(batch, z_new)
+    # Activity energy: 0.5 * sum of squared rectified latents, mean over frames.
+    expected = (0.5 * torch.relu(z_new).pow(2)).sum(-1).mean()
+    assert m["activity_energy"].item() == pytest.approx(expected.item(), rel=1e-6)
+    linear = [mod for mod in agent.decoder.modules() if isinstance(mod, torch.nn.Linear)]
+    assert m["weight_energy"].item() == pytest.approx(
+        sum(float(mod.weight.detach().pow(2).sum()) for mod in linear), rel=1e-6)
+    # BCE is summed over the 3x64x64 pixels of a frame (mean over frames).
+    assert m["bce"].item() > 64 * 64 * 3 * 0.1
+    assert trained_by(agent, loss) == {"encoder", "decoder"}
+    # The critic reads the rectified latents detached: no gradient into the encoder.
+    c_loss, _ = agent.critic_loss(batch, agent.encode(batch))
+    assert "encoder" not in trained_by(agent, c_loss)
+    assert agent.autoencoder_optimizer.param_groups[0]["weight_decay"] == 0.0

@@ -17,7 +17,9 @@ import torch
 
 from alda.agents.alda_cg import ALDACriticGradients
 from alda.agents.base import Agent
+from alda.agents.bioae import SACBioAE
 from alda.agents.pixel_sac import PixelSAC
+from alda.agents.qlae import SACQLAE
 from alda.agents.sac import SAC, SACConfig
 from alda.agents.sac_alda import SACALDA, ALDAConfig
 from alda.config import Config, build_dataclass
@@ -34,7 +36,7 @@ def register(cls: type[Agent]) -> type[Agent]:
     return cls
 
 
-for _cls in (SACALDA, PixelSAC, ALDACriticGradients):
+for _cls in (SACALDA, PixelSAC, ALDACriticGradients, SACQLAE, SACBioAE):
     register(_cls)
 
 

@@ -123,7 +123,7 @@ class SACALDA(SAC):
 
         self.encoder = Encoder(c.num_latents, size)
         self.decoder = Decoder(c.num_latents, size)
-        self.latent = AssociativeLatent(c.num_latents, c.values_per_latent, c.beta)
+        self.latent = self.make_latent()
         self.history_encoder = HistoryEncoder(c.num_latents, self.frame_stack, c.embedding_size)
         # The critic trains the history encoder (and sends gradient to the codebook, which
         # the ALDA step clears); the association reads a detached encoder output, so the
@@ -145,8 +145,15 @@ class SACALDA(SAC):
         self.autoencoder_optimizer = fused_optimizer(
             torch.optim.AdamW, [*self.encoder.parameters(), *self.decoder.parameters()],
             lr=c.encoder_lr, weight_decay=c.encoder_weight_decay)
-        self.latent_optimizer = fused_optimizer(torch.optim.Adam, self.latent.parameters(),
-                                                lr=c.latent_lr)
+        # A latent model without parameters (BioAE's rectification) has no optimiser.
+        latent_params = list(self.latent.parameters())
+        self.latent_optimizer = fused_optimizer(torch.optim.Adam, latent_params,
+                                                lr=c.latent_lr) if latent_params else None
+
+    def make_latent(self) -> torch.nn.Module:
+        """The latent model between encoder and decoder: ALDA's association."""
+        c = self.config
+        return AssociativeLatent(c.num_latents, c.values_per_latent, c.beta)
 
     def critic_trains(self) -> list[torch.nn.Parameter]:
         """What the critic's loss trains in the representation: the history encoder."""
@@ -158,8 +165,8 @@ class SACALDA(SAC):
                 for name, m in conv_layers(getattr(self, part)).items()}
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        return {**self.sac_optimizers(), "autoencoder": self.autoencoder_optimizer,
-                "latent": self.latent_optimizer}
+        latent = {"latent": self.latent_optimizer} if self.latent_optimizer is not None else {}
+        return {**self.sac_optimizers(), "autoencoder": self.autoencoder_optimizer, **latent}
 
     # ------------------------------------------------------------ representation
     def embed_latents(self, z_cont: torch.Tensor, target: bool = False) -> torch.Tensor:
@@ -241,8 +248,10 @@ class SACALDA(SAC):
         self.autoencoder_optimizer.zero_grad(set_to_none=True)
         # As in the release: the critic's gradient on the codebook is cleared here, so
         # without the quantisation term the codebook keeps its initial values.
-        self.latent_optimizer.zero_grad(set_to_none=True)
+        if self.latent_optimizer is not None:
+            self.latent_optimizer.zero_grad(set_to_none=True)
         alda_loss.backward()
         self.autoencoder_optimizer.step()
-        self.latent_optimizer.step()
+        if self.latent_optimizer is not None:
+            self.latent_optimizer.step()
         return metrics
