@@ -176,6 +176,7 @@ def critic_diagnostics(agent: Agent, data: dict[str, np.ndarray], grid: int = 21
 @torch.no_grad()
 def decode(agent: Agent, z_d: np.ndarray) -> np.ndarray:
     logits = agent.decoder(torch.as_tensor(z_d, device=agent.device, dtype=torch.float32))
+    logits = logits[:, -3:]  # a decoder of whole stacks (alda_framestack): the newest frame
     return (torch.sigmoid(logits) * 255).round().byte().cpu().numpy()
 
 

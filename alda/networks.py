@@ -172,10 +172,11 @@ class HistoryEncoder(nn.Module):
 class Projection(nn.Module):
     """Per-head projection: Linear + LayerNorm + Tanh (one for the actor, one for the critic)."""
 
-    def __init__(self, embedding_size: int = 256):
+    def __init__(self, embedding_size: int = 256, in_features: int | None = None):
         super().__init__()
         self.net = nn.Sequential(
-            nn.Linear(embedding_size, embedding_size), nn.LayerNorm(embedding_size), nn.Tanh()
+            nn.Linear(in_features or embedding_size, embedding_size),
+            nn.LayerNorm(embedding_size), nn.Tanh()
         )
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:

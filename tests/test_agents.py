@@ -13,7 +13,7 @@ from alda.train import Trainer, make_config
 
 OBS = (9, 64, 64)
 SMALL = {"hidden_dim": 32, "embedding_size": 32}
-BUILT_IN = ("alda", "sac", "alda_cg", "qlae", "bioae")
+BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae")
 
 
 def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
@@ -133,3 +133,33 @@ def test_bioae_latents_are_non_negative_and_its_energies_are_the_papers():
     c_loss, _ = agent.critic_loss(batch, agent.encode(batch))
     assert "encoder" not in trained_by(agent, c_loss)
     assert agent.autoencoder_optimizer.param_groups[0]["weight_decay"] == 0.0
+
+
+def test_framestack_encodes_and_reconstructs_the_9_channel_stack_without_history_encoder():
+    torch.manual_seed(0)
+    agent = make("alda_framestack", OBS, 2, SMALL)
+    assert agent.encoder.convs[0].in_channels == 9
+    assert agent.decoder.deconvs[-1].out_channels == 9
+    assert not hasattr(agent, "history_encoder")
+    assert agent.critic_projection.net[0].in_features == 12  # the associated latents
+    batch = random_batch()
+    encoded = agent.encode(batch)
+    assert encoded.z_new.shape == (4, 12) and encoded.z_obs.shape == (4, 1, 12)
+    logits = agent.fast.decode(agent.decoder, encoded.z_new)
+    assert logits.shape == batch.obs.shape  # the whole stack is reconstructed
+    loss, _ = agent.alda_loss(batch, encoded.z_new)
+    assert trained_by(agent, loss) == {"encoder", "decoder"}
+    c_loss, _ = agent.critic_loss(batch, agent.encode(batch))
+    assert trained_by(agent, c_loss) == {"critic", "critic_projection", "latent"}
+    m = agent.update_batch(batch, 0)
+    assert np.isfinite(list(m.values())).all()
+
+
+@pytest.mark.parametrize("num_latents,width", [(12, 64), (20, 96), (32, 144), (64, 272)])
+def test_latent_count_study_history_encoder_width_follows(num_latents, width):
+    # The flattened widths are those of the release's table for these latent counts.
+    torch.manual_seed(0)
+    agent = make("alda", OBS, 2, {**SMALL, "num_latents": num_latents, "beta": 10.0})
+    assert agent.history_encoder.linear.in_features == width
+    m = agent.update_batch(random_batch(), 0)
+    assert np.isfinite(list(m.values())).all()

@@ -16,6 +16,7 @@ from typing import Any
 import torch
 
 from alda.agents.alda_cg import ALDACriticGradients
+from alda.agents.alda_framestack import ALDAFramestack
 from alda.agents.base import Agent
 from alda.agents.bioae import SACBioAE
 from alda.agents.pixel_sac import PixelSAC
@@ -36,7 +37,7 @@ def register(cls: type[Agent]) -> type[Agent]:
     return cls
 
 
-for _cls in (SACALDA, PixelSAC, ALDACriticGradients, SACQLAE, SACBioAE):
+for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SACBioAE):
     register(_cls)
 
 

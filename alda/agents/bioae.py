@@ -60,7 +60,7 @@ class SACBioAE(SACALDA):
 
     def alda_loss(self, batch: Batch, z_new: torch.Tensor) -> tuple[torch.Tensor, dict]:
         c = self.config
-        target = self.fast.images(batch.obs[:, -3:])
+        target = self.fast.images(self.reconstruction_target(batch))
         z = F.relu(z_new)
         logits = self.fast.decode(self.decoder, z)
         bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")

@@ -93,15 +93,18 @@ class SAC(Agent):
     config: SACConfig
 
     def build_sac(self, init: Iterable[nn.Module] = (),
-                  critic_trains: Iterable[nn.Parameter] = ()) -> None:
+                  critic_trains: Iterable[nn.Parameter] = (),
+                  feature_dim: int | None = None) -> None:
         """Heads, temperature, target critic and SAC's optimisers.
 
         `init`: the representation's modules, initialised (orthogonal Linear,
         delta-orthogonal convolutions) before the heads, in this order. `critic_trains`:
-        the representation's parameters that the critic's loss trains."""
+        the representation's parameters that the critic's loss trains. `feature_dim`: the
+        width of what `embed` returns (default: embedding_size), which the projections
+        map to embedding_size."""
         c, e = self.config, self.config.embedding_size
-        self.actor_projection = Projection(e)
-        self.critic_projection = Projection(e)
+        self.actor_projection = Projection(e, feature_dim)
+        self.critic_projection = Projection(e, feature_dim)
         self.actor = Actor(e, self.action_dim, c.hidden_dim, c.log_std_min, c.log_std_max)
         self.critic = Critic(e, self.action_dim, c.hidden_dim)
         for m in (*init, self.actor_projection, self.critic_projection, self.actor,

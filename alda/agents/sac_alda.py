@@ -224,11 +224,15 @@ class SACALDA(SAC):
                 (self.history_encoder, self.history_encoder_target)]
 
     # ---------------------------------------------------------------- ALDA loss
+    def reconstruction_target(self, batch: Batch) -> torch.Tensor:
+        """What the decoder reconstructs: the newest frame of each stack."""
+        return batch.obs[:, -3:]
+
     def alda_loss(self, batch: Batch, z_new: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """Reconstruction of the newest frame through the association (straight-through
         to the encoder) plus commitment; optionally quantisation (trains the codebook)."""
         c = self.config
-        target = self.fast.images(batch.obs[:, -3:])
+        target = self.fast.images(self.reconstruction_target(batch))
         z_d = self.latent(z_new)
         commitment = (z_new - z_d.detach()).pow(2).mean(-1).mean()
         logits = self.fast.decode(self.decoder, self.latent.straight_through(z_new, z_d))
