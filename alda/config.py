@@ -41,6 +41,9 @@ class EnvConfig:
     videos: str | None = option(None, "mp4 folder or DAVIS tree for the video suites and "
                                 "distracting_cs (null: built-in procedural videos)")
     intensity: float = option(0.025, "distracting_cs difficulty")
+    train_suite: str = option("train", "suite the training episodes are collected in "
+                              "(e.g. color_easy for SVEA's appendix variant); evaluation "
+                              "suites are unchanged")
 
 
 @dataclass
@@ -318,10 +321,11 @@ def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
         problems.append(f"train.time_limit_min must be >= 0 (0: no limit), got {t.time_limit_min}")
     if t.seed_steps < 1 and t.steps > 0:
         problems.append("train.seed_steps must be >= 1 (the buffer needs data before updates)")
-    bad_suites = [s for s in t.eval_suites if s not in suites]
-    if bad_suites:
-        problems.append(f"train.eval_suites: unknown suite {bad_suites[0]!r}; accepted: "
-                        f"{', '.join(suites)}")
+    for key, named in (("train.eval_suites", t.eval_suites), ("env.train_suite",
+                                                                [e.train_suite])):
+        bad = [s for s in named if s not in suites]
+        if bad:
+            problems.append(f"{key}: unknown suite {bad[0]!r}; accepted: {', '.join(suites)}")
     if t.device not in ("auto", "cpu", "cuda") and not t.device.startswith("cuda:"):
         problems.append(f"train.device must be auto, cpu, cuda or cuda:N, got {t.device!r}")
     for key in ("colors", "videos"):

@@ -240,7 +240,7 @@ class Trainer:
         torch.manual_seed(t.seed)
         self.rng = np.random.default_rng(t.seed)  # random seed-phase actions
 
-        self.env = make_suite_env(cfg.env, "train", t.seed)
+        self.env = make_suite_env(cfg.env, cfg.env.train_suite, t.seed)
         obs_shape = self.env.observation_space.shape
         self.action_dim = int(self.env.action_space.shape[0])
         self.agent = make(cfg.agent_name, obs_shape, self.action_dim, cfg.agent)

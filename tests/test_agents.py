@@ -163,3 +163,13 @@ def test_latent_count_study_history_encoder_width_follows(num_latents, width):
     assert agent.history_encoder.linear.in_features == width
     m = agent.update_batch(random_batch(), 0)
     assert np.isfinite(list(m.values())).all()
+
+
+def test_any_agent_can_collect_its_training_episodes_in_another_suite(tmp_path):
+    cfg = make_config("cpu", ["agent_name=sac", "env.train_suite=color_easy",
+                              "env.image_size=32", "train.eval_suites=[train,color_hard]",
+                              "agent.hidden_dim=16", "agent.embedding_size=16"])
+    trainer = Trainer(cfg, tmp_path / "run", quiet=True)
+    assert trainer.env.unwrapped.suite == "color_easy"
+    assert trainer.evaluator.suites == ["train", "color_hard"]  # evaluation unchanged
+    trainer.evaluator.close()

@@ -37,6 +37,11 @@ def test_overrides_dotted_and_bare():
     (["eval_suites=[train,color_harder]"], "unknown suite 'color_harder'"),
     (["seed"], "not of the form key=value"),
     (["agent.beta=-1"], "impossible value for agent.beta"),
+    (["env.train_suite=colour_easy"], "env.train_suite: unknown suite 'colour_easy'"),
+    # An ALDA-only key given to another agent: one error listing that agent's keys.
+    (["agent_name=sac", "agent.beta=10"], "unknown config key 'agent.beta'"),
+    (["agent_name=sac", "beta=10"], "unknown config key 'beta'"),
+    (["agent_name=sacc"], "unknown agent 'sacc'; accepted: alda, alda_cg"),
 ])
 def test_bad_config_is_one_clear_error(overrides, message):
     with pytest.raises(AldaError, match=message.replace("[", r"\[").replace(".", r"\.")):
