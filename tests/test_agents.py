@@ -13,7 +13,7 @@ from alda.train import Trainer, make_config
 
 OBS = (9, 64, 64)
 SMALL = {"hidden_dim": 32, "embedding_size": 32}
-BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae")
+BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae", "sac_ae")
 
 
 def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
@@ -173,3 +173,34 @@ def test_any_agent_can_collect_its_training_episodes_in_another_suite(tmp_path):
     assert trainer.env.unwrapped.suite == "color_easy"
     assert trainer.evaluator.suites == ["train", "color_hard"]  # evaluation unchanged
     trainer.evaluator.close()
+
+
+def test_sac_ae_autoencoder_losses_and_what_trains_what():
+    from alda.agents.sac_ae import dequantised_target
+
+    # 5-bit dequantisation: 255 -> floor(255 / 8) / 32 - 0.5 = 0.46875, plus noise < 1/32.
+    t = dequantised_target(torch.tensor([0, 8, 255], dtype=torch.uint8))
+    assert torch.all(t >= torch.tensor([-0.5, -0.46875, 0.46875]))
+    assert torch.all(t < torch.tensor([-0.5, -0.46875, 0.46875]) + 1 / 32)
+
+    torch.manual_seed(0)
+    agent = make("sac_ae", OBS, 2, {"hidden_dim": 32})
+    assert agent.encoder.fc.out_features == 50 and agent.encoder.side == 25
+    assert isinstance(agent.critic_projection, torch.nn.Identity)
+    batch = random_batch()
+    assert agent.decoder(agent.feature(batch.obs)).shape == batch.obs.shape
+    loss, m = agent.reconstruction_loss(batch)
+    h = agent.feature(batch.obs)
+    assert m["latent_l2"].item() == pytest.approx((0.5 * h.pow(2).sum(1)).mean().item(),
+                                                  rel=1e-5)
+    assert loss.item() == pytest.approx(m["reconstruction_mse"].item()
+                                        + 1e-6 * m["latent_l2"].item(), rel=1e-6)
+    assert trained_by(agent, loss) == {"encoder", "decoder"}
+    c_loss, _ = agent.critic_loss(batch, agent.encode(batch))
+    assert trained_by(agent, c_loss) == {"encoder", "critic"}  # critic gradient in
+    a_loss, _, _ = agent.actor_loss(agent.encode(batch))
+    assert trained_by(agent, a_loss) == {"actor"}  # the actor reads detached features
+    assert agent.decoder_optimizer.param_groups[0]["weight_decay"] == pytest.approx(1e-7)
+    assert agent.encoder_optimizer.param_groups[0]["weight_decay"] == 0
+    m = agent.update_batch(batch, 0)
+    assert "reconstruction_mse" in m and np.isfinite(list(m.values())).all()

@@ -22,6 +22,7 @@ from alda.agents.bioae import SACBioAE
 from alda.agents.pixel_sac import PixelSAC
 from alda.agents.qlae import SACQLAE
 from alda.agents.sac import SAC, SACConfig
+from alda.agents.sac_ae import SACAE
 from alda.agents.sac_alda import SACALDA, ALDAConfig
 from alda.config import Config, build_dataclass
 from alda.errors import AldaError
@@ -37,7 +38,8 @@ def register(cls: type[Agent]) -> type[Agent]:
     return cls
 
 
-for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SACBioAE):
+for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SACBioAE,
+             SACAE):
     register(_cls)
 
 

@@ -94,17 +94,23 @@ class SAC(Agent):
 
     def build_sac(self, init: Iterable[nn.Module] = (),
                   critic_trains: Iterable[nn.Parameter] = (),
-                  feature_dim: int | None = None) -> None:
+                  feature_dim: int | None = None, projections: bool = True) -> None:
         """Heads, temperature, target critic and SAC's optimisers.
 
         `init`: the representation's modules, initialised (orthogonal Linear,
         delta-orthogonal convolutions) before the heads, in this order. `critic_trains`:
         the representation's parameters that the critic's loss trains. `feature_dim`: the
         width of what `embed` returns (default: embedding_size), which the projections
-        map to embedding_size."""
-        c, e = self.config, self.config.embedding_size
-        self.actor_projection = Projection(e, feature_dim)
-        self.critic_projection = Projection(e, feature_dim)
+        map to embedding_size. `projections=False`: the heads read the embedding as it is
+        (for representations that end in their own normalisation, as SAC+AE's)."""
+        c = self.config
+        if projections:
+            e = c.embedding_size
+            self.actor_projection: nn.Module = Projection(e, feature_dim)
+            self.critic_projection: nn.Module = Projection(e, feature_dim)
+        else:
+            e = feature_dim or c.embedding_size
+            self.actor_projection, self.critic_projection = nn.Identity(), nn.Identity()
         self.actor = Actor(e, self.action_dim, c.hidden_dim, c.log_std_min, c.log_std_max)
         self.critic = Critic(e, self.action_dim, c.hidden_dim)
         for m in (*init, self.actor_projection, self.critic_projection, self.actor,

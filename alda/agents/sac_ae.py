@@ -1,0 +1,162 @@
+"""SAC+AE (Yarats et al. 2021, "Improving Sample Efficiency in Model-Free Reinforcement
+Learning from Images"), the paper's first baseline, on the shared SAC core.
+
+A deterministic autoencoder on the whole frame stack: four 3x3 convolutions of 32
+filters (the first with stride 2) and a Linear to a 50-wide feature with LayerNorm and
+tanh; a mirrored decoder reconstructs the stack. Its losses: the critic's loss trains
+the encoder; the reconstruction MSE of the (5-bit, dequantised) stack plus an L2 penalty
+on the feature trains encoder and decoder, with weight decay on the decoder; the actor
+reads the detached feature. Sources: the paper and its release
+(`denisyarats/pytorch_sac_ae`, train.py defaults), at 64x64 instead of 84x84.
+The feature goes to the actor and critic MLPs directly (no extra projection), as there.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from alda.agents.base import fused_optimizer
+from alda.agents.sac import SAC, SACConfig
+from alda.config import option
+from alda.replay import Batch
+
+
+class PixelEncoder(nn.Module):
+    """SAC+AE's encoder: (9, H, W) in [0, 1] -> a `feature_dim` feature in [-1, 1]."""
+
+    def __init__(self, channels: int, image_size: int, feature_dim: int = 50,
+                 filters: int = 32, layers: int = 4):
+        super().__init__()
+        convs: list[nn.Module] = [nn.Conv2d(channels, filters, 3, stride=2), nn.ReLU()]
+        for _ in range(layers - 1):
+            convs += [nn.Conv2d(filters, filters, 3, stride=1), nn.ReLU()]
+        self.convs = nn.Sequential(*convs)
+        self.side = (image_size - 3) // 2 + 1 - 2 * (layers - 1)
+        self.fc = nn.Linear(filters * self.side * self.side, feature_dim)
+        self.norm = nn.LayerNorm(feature_dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.norm(self.fc(self.convs(x).flatten(1))))
+
+
+class PixelDecoder(nn.Module):
+    """SAC+AE's decoder: the feature -> the reconstructed stack (no output squashing)."""
+
+    def __init__(self, channels: int, side: int, feature_dim: int = 50, filters: int = 32,
+                 layers: int = 4):
+        super().__init__()
+        self.filters, self.side = filters, side
+        self.fc = nn.Linear(feature_dim, filters * side * side)
+        deconvs: list[nn.Module] = []
+        for _ in range(layers - 1):
+            deconvs += [nn.ConvTranspose2d(filters, filters, 3, stride=1), nn.ReLU()]
+        deconvs.append(nn.ConvTranspose2d(filters, channels, 3, stride=2, output_padding=1))
+        self.deconvs = nn.Sequential(*deconvs)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        x = torch.relu(self.fc(h)).view(-1, self.filters, self.side, self.side)
+        return self.deconvs(x)
+
+
+def dequantised_target(obs: torch.Tensor, bits: int = 5) -> torch.Tensor:
+    """SAC+AE's reconstruction target: uint8 frames reduced to `bits` bits, centred on 0,
+    with uniform noise of one quantisation step (the release's preprocess_obs)."""
+    bins = 2 ** bits
+    x = torch.floor(obs.float() / 2 ** (8 - bits)) / bins
+    return x + torch.rand_like(x) / bins - 0.5
+
+
+@dataclass
+class SACAEConfig(SACConfig):
+    # Source of every value: denisyarats/pytorch_sac_ae, train.py defaults.
+    feature_dim: int = option(50, "width of the encoder's feature (encoder_feature_dim)")
+    num_filters: int = option(32, "filters of each conv layer")
+    num_layers: int = option(4, "conv layers of the encoder and decoder")
+    encoder_lr: float = option(1e-3, "Adam learning rate of the encoder in the AE update")
+    decoder_lr: float = option(1e-3, "AdamW learning rate of the decoder")
+    decoder_weight_decay: float = option(1e-7, "decoder weight decay (decoder_weight_lambda)")
+    latent_l2_weight: float = option(1e-6, "L2 penalty 0.5 |h|^2 on the feature "
+                                     "(decoder_latent_lambda)")
+    decoder_update_freq: int = option(1, "autoencoder update every N updates")
+
+    def validate(self) -> None:
+        super().validate()
+        if min(self.feature_dim, self.num_filters, self.num_layers,
+               self.decoder_update_freq) < 1:
+            raise ValueError("agent.feature_dim, num_filters, num_layers and "
+                             "decoder_update_freq must be >= 1")
+
+
+class SACAE(SAC):
+    name = "sac_ae"
+    config_class = SACAEConfig
+    config: SACAEConfig
+
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
+                 config: SACAEConfig | None = None):
+        config = config or SACAEConfig()
+        super().__init__(obs_shape, action_dim, config)
+        c = config
+        channels, size = obs_shape[0], obs_shape[-1]
+        self.encoder = PixelEncoder(channels, size, c.feature_dim, c.num_filters, c.num_layers)
+        self.decoder = PixelDecoder(channels, self.encoder.side, c.feature_dim, c.num_filters,
+                                    c.num_layers)
+        # The critic's loss trains the encoder (SAC+AE ties the actor's conv weights to
+        # the critic's and detaches them for the actor: here the actor reads the
+        # detached feature of the one encoder).
+        self.build_sac(init=(self.encoder, self.decoder),
+                       critic_trains=self.encoder.parameters(), feature_dim=c.feature_dim,
+                       projections=False)
+        self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
+        self.encoder_optimizer = fused_optimizer(torch.optim.Adam, self.encoder.parameters(),
+                                                 lr=c.encoder_lr)
+        self.decoder_optimizer = fused_optimizer(torch.optim.AdamW, self.decoder.parameters(),
+                                                 lr=c.decoder_lr,
+                                                 weight_decay=c.decoder_weight_decay)
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {**self.sac_optimizers(), "encoder": self.encoder_optimizer,
+                "decoder": self.decoder_optimizer}
+
+    def feature(self, obs: torch.Tensor, target: bool = False) -> torch.Tensor:
+        encoder = self.encoder_target if target else self.encoder
+        return encoder(obs.float() / 255.0)
+
+    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.feature(obs)
+
+    def embed(self, batch: Batch, role: str) -> torch.Tensor:
+        if role == "target":
+            return self.feature(batch.next_obs, target=True)
+        if role == "actor":  # the core detaches it
+            with torch.no_grad():
+                return self.feature(batch.obs)
+        return self.feature(batch.next_obs if role == "next" else batch.obs)
+
+    def representation_targets(self) -> list[tuple[nn.Module, nn.Module]]:
+        return [(self.encoder, self.encoder_target)]
+
+    def reconstruction_loss(self, batch: Batch) -> tuple[torch.Tensor, dict]:
+        h = self.feature(batch.obs)
+        target = dequantised_target(batch.obs)
+        mse = F.mse_loss(self.decoder(h), target)
+        latent_l2 = (0.5 * h.pow(2).sum(1)).mean()
+        loss = mse + self.config.latent_l2_weight * latent_l2
+        return loss, {"ae_loss": loss, "reconstruction_mse": mse, "latent_l2": latent_l2}
+
+    def update_representation(self, batch: Batch, encoded: Batch, step: int
+                              ) -> dict[str, torch.Tensor]:
+        if step % self.config.decoder_update_freq:
+            return {}
+        loss, metrics = self.reconstruction_loss(batch)
+        self.encoder_optimizer.zero_grad(set_to_none=True)
+        self.decoder_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.encoder_optimizer.step()
+        self.decoder_optimizer.step()
+        return metrics
