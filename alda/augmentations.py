@@ -1,0 +1,75 @@
+"""Image augmentations of the baselines that train on them (SVEA; Hansen et al. 2021, and
+the DMControl Generalization Benchmark's `src/augmentations.py`, read for the
+definitions). Frames are uint8 stacks (B, 3k, H, W); outputs are float in [0, 255].
+
+- `random_conv`: one random 3x3 convolution per sample (every frame of a stack gets the
+  same kernel), replicate padding, then a sigmoid back to image range. Needs no data.
+- `Overlay`: each stack blended half and half with a natural image drawn from a folder
+  (the paper uses Places365), the same image for every frame of a stack.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from alda.errors import AldaError
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+
+
+def random_conv(obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    """A random 3x3 conv (weights N(0, 1), 3 -> 3 channels) per sample, sigmoid-squashed."""
+    b, ck, h, w = obs.shape
+    k = ck // 3
+    weights = torch.randn(b, 3, 3, 3, 3, generator=generator, device=obs.device)
+    x = obs.float().div(255.0).view(b, k, 3, h, w)
+    # One grouped convolution: sample i's k frames use kernel i.
+    x = x.reshape(1, b * k * 3, h, w)
+    x = F.pad(x, (1, 1, 1, 1), mode="replicate")
+    kernels = weights.repeat_interleave(k, dim=0).reshape(b * k * 3, 3, 3, 3)
+    out = F.conv2d(x, kernels, groups=b * k)
+    return torch.sigmoid(out).view(b, ck, h, w) * 255.0
+
+
+class Overlay:
+    """Blend stacks with images from a folder: out = 0.5 * frame + 0.5 * image."""
+
+    def __init__(self, folder: str | Path, image_size: int, alpha: float = 0.5,
+                 max_images: int = 10_000, seed: int = 0):
+        folder = Path(folder).expanduser()
+        if not folder.is_dir():
+            raise AldaError(f"overlay image folder {str(folder)!r} does not exist; give a "
+                            "folder of .jpg/.png images (the paper uses Places365) with "
+                            "agent.overlay_images=PATH, or use agent.augmentation=conv, "
+                            "which needs no data")
+        files = sorted(p for p in folder.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise AldaError(f"overlay image folder {str(folder)!r} holds no .jpg/.png "
+                            "images; use agent.augmentation=conv, which needs no data")
+        rng = np.random.default_rng(seed)
+        chosen = sorted(rng.choice(len(files), min(len(files), max_images), replace=False))
+        self.images = torch.from_numpy(np.stack(
+            [_load_image(files[i], image_size) for i in chosen]))  # (N, 3, H, W) uint8
+        self.alpha = alpha
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        b, ck = obs.shape[:2]
+        idx = torch.randint(len(self.images), (b,), generator=self.generator)
+        imgs = self.images[idx].to(obs.device).float().repeat(1, ck // 3, 1, 1)
+        return (1 - self.alpha) * obs.float() + self.alpha * imgs
+
+
+def _load_image(path: Path, size: int) -> np.ndarray:
+    from PIL import Image  # Pillow comes with matplotlib
+
+    try:
+        with Image.open(path) as img:
+            img = img.convert("RGB").resize((size, size), Image.BILINEAR)
+            return np.asarray(img, dtype=np.uint8).transpose(2, 0, 1).copy()
+    except OSError as exc:
+        raise AldaError(f"cannot read overlay image {path}: {exc}") from None
