@@ -6,6 +6,8 @@ definitions). Frames are uint8 stacks (B, 3k, H, W); outputs are float in [0, 25
   same kernel), replicate padding, then a sigmoid back to image range. Needs no data.
 - `Overlay`: each stack blended half and half with a natural image drawn from a folder
   (the paper uses Places365), the same image for every frame of a stack.
+- `random_shift`: replicate-pad by `pad` pixels and crop back at a random offset per
+  sample (DrQ's shift, which the benchmark's SVEA applies to every sampled stack).
 """
 
 from __future__ import annotations
@@ -33,6 +35,16 @@ def random_conv(obs: torch.Tensor, generator: torch.Generator | None = None) -> 
     kernels = weights.repeat_interleave(k, dim=0).reshape(b * k * 3, 3, 3, 3)
     out = F.conv2d(x, kernels, groups=b * k)
     return torch.sigmoid(out).view(b, ck, h, w) * 255.0
+
+
+def random_shift(obs: torch.Tensor, pad: int = 4,
+                 generator: torch.Generator | None = None) -> torch.Tensor:
+    """Each sample shifted by up to `pad` pixels in x and y (edges replicated)."""
+    b, c, h, w = obs.shape
+    x = F.pad(obs.float(), (pad, pad, pad, pad), mode="replicate")
+    dx = torch.randint(0, 2 * pad + 1, (b,), generator=generator).tolist()
+    dy = torch.randint(0, 2 * pad + 1, (b,), generator=generator).tolist()
+    return torch.stack([x[i, :, dy[i]:dy[i] + h, dx[i]:dx[i] + w] for i in range(b)])
 
 
 class Overlay:

@@ -13,7 +13,7 @@ from alda.train import Trainer, make_config
 
 OBS = (9, 64, 64)
 SMALL = {"hidden_dim": 32, "embedding_size": 32}
-BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae", "sac_ae")
+BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae", "sac_ae", "svea")
 
 
 def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
@@ -74,6 +74,8 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
               "train.seed_steps=20", "train.seed_updates=1", "train.batch_size=4",
               "train.eval_episodes=0", "train.log_every=10", "train.threads=1",
               "train.checkpoint_every=20", "agent.hidden_dim=16", "agent.embedding_size=16"]
+    if name == "svea":  # 32px frames fit 4 of its conv layers; conv needs no image folder
+        common += ["agent.num_shared_layers=4", "agent.augmentation=conv"]
     run = tmp_path / name
     Trainer(make_config("cpu", common + ["train.steps=21"]), run, quiet=True).run()
     cfg = make_config("cpu", common + ["train.steps=22"])
@@ -204,3 +206,38 @@ def test_sac_ae_autoencoder_losses_and_what_trains_what():
     assert agent.encoder_optimizer.param_groups[0]["weight_decay"] == 0
     m = agent.update_batch(batch, 0)
     assert "reconstruction_mse" in m and np.isfinite(list(m.values())).all()
+
+
+def test_svea_trains_the_critic_on_two_views_with_one_clean_target():
+    from alda.agents.svea import Views
+
+    torch.manual_seed(0)
+    agent = make("svea", OBS, 2, {"hidden_dim": 32, "augmentation": "conv"})
+    assert agent.cnn.out_dim == 32 * 11 * 11 and agent.critic_projection.net[0].out_features == 100
+    batch = random_batch()
+    views = agent.encode(batch)
+    assert views.obs.shape == views.augmented.shape == batch.obs.shape
+    other = Views(views.obs, views.next_obs, torch.rand_like(views.augmented) * 255)
+    torch.manual_seed(5)
+    loss, m = agent.critic_loss(batch, views)
+    torch.manual_seed(5)
+    _, m_other = agent.critic_loss(batch, other)
+    # The target and the clean view's loss do not see the augmented view.
+    assert m["target_q"] == m_other["target_q"]
+    assert m["critic_loss_clean"] == m_other["critic_loss_clean"]
+    assert m["critic_loss_augmented"] != m_other["critic_loss_augmented"]
+    assert loss.item() == pytest.approx(0.5 * m["critic_loss_clean"].item()
+                                        + 0.5 * m["critic_loss_augmented"].item(), rel=1e-6)
+    # The augmented view's loss alone trains the shared CNN.
+    agent.zero_grad(set_to_none=True)
+    m["critic_loss_augmented"].backward()
+    assert agent.cnn.convs[0].weight.grad.abs().sum() > 0
+    m = agent.update_batch(batch, 0)
+    assert np.isfinite(list(m.values())).all()
+
+
+def test_svea_overlay_without_images_names_the_two_ways_out():
+    from alda.errors import AldaError
+
+    with pytest.raises(AldaError, match="agent.overlay_images=PATH.*agent.augmentation=conv"):
+        make_config("cpu", ["agent_name=svea"])

@@ -24,6 +24,7 @@ from alda.agents.qlae import SACQLAE
 from alda.agents.sac import SAC, SACConfig
 from alda.agents.sac_ae import SACAE
 from alda.agents.sac_alda import SACALDA, ALDAConfig
+from alda.agents.svea import SVEA
 from alda.config import Config, build_dataclass
 from alda.errors import AldaError
 
@@ -39,7 +40,7 @@ def register(cls: type[Agent]) -> type[Agent]:
 
 
 for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SACBioAE,
-             SACAE):
+             SACAE, SVEA):
     register(_cls)
 
 

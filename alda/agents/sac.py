@@ -178,15 +178,20 @@ class SAC(Agent):
         q1, q2 = self.critic(self.critic_projection(self.embed_observation(obs)), action)
         return torch.min(q1, q2).squeeze(-1)
 
+    @torch.no_grad()
+    def td_target(self, batch: Any, encoded: Any) -> torch.Tensor:
+        """The soft TD target: a' from the online actor on the next observation, Q' from
+        the target critic on the target embedding."""
+        _, next_pi, next_log_pi, _ = self.actor(
+            self.actor_projection(self.embed(encoded, "next")))
+        e_target = self.critic_projection_target(self.embed(encoded, "target"))
+        tq1, tq2 = self.critic_target(e_target, next_pi)
+        return soft_td_target(batch.reward, batch.not_done, self.config.discount, tq1, tq2,
+                              self.alpha.detach(), next_log_pi)
+
     def critic_loss(self, batch: Any, encoded: Any
                     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        with torch.no_grad():
-            _, next_pi, next_log_pi, _ = self.actor(
-                self.actor_projection(self.embed(encoded, "next")))
-            e_target = self.critic_projection_target(self.embed(encoded, "target"))
-            tq1, tq2 = self.critic_target(e_target, next_pi)
-            target_q = soft_td_target(batch.reward, batch.not_done, self.config.discount,
-                                      tq1, tq2, self.alpha.detach(), next_log_pi)
+        target_q = self.td_target(batch, encoded)
         q1, q2 = self.critic(self.critic_projection(self.embed(encoded, "critic")),
                              batch.action)
         loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)

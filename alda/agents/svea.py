@@ -1,0 +1,136 @@
+"""SVEA (Hansen et al. 2021, "Stabilizing Deep Q-Learning with ConvNets and Vision
+Transformers under Data Augmentation"), the paper's data-augmentation baseline, on the
+shared SAC core. The critic is trained on the clean view and an augmented view of each
+observation, both regressed to one TD target computed from clean views only; the actor
+and the target see clean views. Sources: the paper and the DMControl Generalization
+Benchmark's release (`nicklashansen/dmcontrol-generalization-benchmark`:
+src/algorithms/svea.py, src/augmentations.py, src/arguments.py), at 64x64 instead of 84x84.
+
+Architecture (the benchmark's): a shared CNN of 11 3x3 convolutions of 32 filters (the
+first with stride 2) with ReLU, trained by the critic; per head a projection
+Linear + LayerNorm + Tanh to 100. Every sampled stack is randomly shifted by up to 4 pixels
+(the benchmark's `random_shift`); the augmented view is `overlay` (images from a folder,
+the paper uses Places365) or `conv` (random convolution, no data needed).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from alda.agents.sac import SAC, SACConfig
+from alda.augmentations import Overlay, random_conv, random_shift
+from alda.config import option
+from alda.replay import Batch
+
+
+class SharedCNN(nn.Module):
+    """uint8 stacks -> flattened conv features (the benchmark's SharedCNN + HeadCNN(0))."""
+
+    def __init__(self, channels: int, image_size: int, layers: int = 11, filters: int = 32):
+        super().__init__()
+        convs: list[nn.Module] = [nn.Conv2d(channels, filters, 3, stride=2)]
+        for _ in range(layers - 1):
+            convs += [nn.ReLU(), nn.Conv2d(filters, filters, 3, stride=1)]
+        self.convs = nn.Sequential(*convs)
+        side = (image_size - 3) // 2 + 1 - 2 * (layers - 1)
+        if side < 1:
+            raise ValueError(f"{layers} conv layers do not fit {image_size}px frames")
+        self.out_dim = filters * side * side
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.convs(obs.float() / 255.0).flatten(1)
+
+
+@dataclass
+class SVEAConfig(SACConfig):
+    # Source of every value: dmcontrol-generalization-benchmark src/arguments.py.
+    embedding_size: int = option(100, "projection width of each head (projection_dim)")
+    num_shared_layers: int = option(11, "conv layers of the shared CNN")
+    num_filters: int = option(32, "filters of each conv layer")
+    svea_alpha: float = option(0.5, "weight of the clean view's critic loss")
+    svea_beta: float = option(0.5, "weight of the augmented view's critic loss")
+    augmentation: Literal["overlay", "conv"] = option(
+        "overlay", "augmented view: overlay (images from agent.overlay_images) or conv")
+    overlay_images: str | None = option(None, "folder of .jpg/.png images for the overlay "
+                                        "(the paper uses Places365)")
+    shift_pad: int = option(4, "random shift of every sampled stack, in pixels (0: none)")
+
+    def validate(self) -> None:
+        super().validate()
+        if self.augmentation == "overlay" and not self.overlay_images:
+            raise ValueError("svea with agent.augmentation=overlay needs images: give a "
+                             "folder with agent.overlay_images=PATH (the paper uses "
+                             "Places365), or use agent.augmentation=conv, which needs none")
+        if self.svea_alpha < 0 or self.svea_beta < 0 or self.shift_pad < 0:
+            raise ValueError("agent.svea_alpha, svea_beta and shift_pad must be >= 0")
+
+
+@dataclass
+class Views:
+    """One update's views: shifted clean obs and next obs, and the augmented obs."""
+
+    obs: torch.Tensor
+    next_obs: torch.Tensor
+    augmented: torch.Tensor
+
+
+class SVEA(SAC):
+    name = "svea"
+    config_class = SVEAConfig
+    config: SVEAConfig
+
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
+                 config: SVEAConfig | None = None):
+        # Built without a config: the augmentation that needs no data.
+        config = config or SVEAConfig(augmentation="conv")
+        super().__init__(obs_shape, action_dim, config)
+        c = config
+        self.cnn = SharedCNN(obs_shape[0], obs_shape[-1], c.num_shared_layers, c.num_filters)
+        self.build_sac(init=(self.cnn,), critic_trains=self.cnn.parameters(),
+                       feature_dim=self.cnn.out_dim)
+        self.cnn_target = copy.deepcopy(self.cnn).requires_grad_(False)
+        self.overlay = (Overlay(c.overlay_images, obs_shape[-1])
+                        if c.augmentation == "overlay" else None)
+
+    def augment(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.overlay(obs) if self.overlay is not None else random_conv(obs)
+
+    def encode(self, batch: Batch) -> Views:
+        pad = self.config.shift_pad
+        obs = random_shift(batch.obs, pad) if pad else batch.obs.float()
+        next_obs = random_shift(batch.next_obs, pad) if pad else batch.next_obs.float()
+        return Views(obs, next_obs, self.augment(obs))
+
+    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.cnn(obs)
+
+    def embed(self, views: Views, role: str) -> torch.Tensor:
+        if role == "target":
+            return self.cnn_target(views.next_obs)
+        if role == "actor":  # the core detaches it
+            with torch.no_grad():
+                return self.cnn(views.obs)
+        return self.cnn(views.next_obs if role == "next" else views.obs)
+
+    def representation_targets(self) -> list[tuple[nn.Module, nn.Module]]:
+        return [(self.cnn, self.cnn_target)]
+
+    def critic_loss(self, batch: Batch, views: Views
+                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """alpha * clean-view loss + beta * augmented-view loss, one clean TD target."""
+        c = self.config
+        target_q = self.td_target(batch, views)
+        q1, q2 = self.critic(self.critic_projection(self.embed(views, "critic")), batch.action)
+        a1, a2 = self.critic(self.critic_projection(self.cnn(views.augmented)), batch.action)
+        clean = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        augmented = F.mse_loss(a1, target_q) + F.mse_loss(a2, target_q)
+        loss = c.svea_alpha * clean + c.svea_beta * augmented
+        return loss, {"critic_loss": loss, "critic_loss_clean": clean,
+                      "critic_loss_augmented": augmented, "q1": q1.mean(), "q2": q2.mean(),
+                      "target_q": target_q.mean()}
