@@ -58,3 +58,17 @@ def test_invalid_yaml_file(tmp_path):
     bad.write_text("train: [unclosed\n")
     with pytest.raises(AldaError, match="not valid YAML"):
         load_preset(str(bad))
+
+
+def test_every_preset_resolves_with_its_agent_and_the_papers_protocol(tmp_path):
+    images = tmp_path / "places"
+    images.mkdir()
+    for name in preset_names():
+        extra = [f"agent.overlay_images={images}"] if name.startswith("svea") else []
+        cfg = make_config(name, extra)
+        assert cfg.env.task and cfg.agent_name
+        if name.endswith("_walker_walk"):  # the comparison's presets: one protocol
+            assert cfg.agent_name == name.removesuffix("_walker_walk")
+            assert (cfg.train.steps, cfg.train.batch_size, cfg.train.eval_every) == (
+                500_000, 128, 10_000)
+            assert cfg.train.eval_suites == ["train", "color_hard", "distracting_cs"]
