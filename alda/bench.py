@@ -280,7 +280,8 @@ def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 2048) -> fl
 
 
 def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
-              agent_name: str = "alda") -> dict[str, Any]:
+              agent_name: str = "alda", agent_config: dict[str, Any] | None = None
+              ) -> dict[str, Any]:
     """Data collection (sampled actions) on train and evaluation (mean action) per suite:
     agent steps/s including the agent's forward pass; episodes/s from the episode length."""
     from alda.envs import make_env
@@ -288,8 +289,8 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
     out: dict[str, Any] = {}
     for suite in suites:
         env = make_env(task, suite, seed=0)
-        agent = make(agent_name, env.observation_space.shape,
-                     env.action_space.shape[0]).to(device)
+        agent = make(agent_name, env.observation_space.shape, env.action_space.shape[0],
+                     dict(agent_config or {})).to(device)
         agent.train(False)
         obs, _ = env.reset(seed=0)
         for mode in (["collect", "eval"] if suite == "train" else ["eval"]):
@@ -307,7 +308,8 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
 
 def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: bool = False,
         env_steps: int = 200, task: str = "walker-walk", compile_mode: str = "off",
-        tune: bool = False, agent_name: str = "alda") -> dict[str, Any]:
+        tune: bool = False, agent_name: str = "alda",
+        agent_config: dict[str, Any] | None = None) -> dict[str, Any]:
     from alda.errors import AldaError
     from alda.runtime import allocator_state, tune_allocator
 
@@ -320,7 +322,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     repeats = 2 if quick else repeats
     results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {},
                                "page_faults_per_update": {}}
-    variants = variants_for(agent_name)
+    # Every variant starts from the agent's own settings given on the command line.
+    variants = {k: {**(agent_config or {}), **v} for k, v in variants_for(agent_name).items()}
     if tune:  # per-layer memory format, measured here, then timed with the others
         results["layer_tuning"] = {}
         for precision in ("fp32", "bf16"):
@@ -331,15 +334,15 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
                 variants[f"{precision}_tuned_layers"] = {
                     "precision": precision, "channels_last_layers": r["channels_last_layers"]}
     if compile_mode != "off":  # compilation takes minutes on a small CPU: opt-in
-        variants[f"fp32_compile_{compile_mode}"] = {"compile": compile_mode}
+        variants[f"fp32_compile_{compile_mode}"] = {**variants["fp32"], "compile": compile_mode}
         if "bf16" in variants:
-            variants[f"bf16_compile_{compile_mode}"] = {"precision": "bf16",
+            variants[f"bf16_compile_{compile_mode}"] = {**variants["bf16"],
                                                         "compile": compile_mode}
     # The authors' release: separate passes, and the allocator's default settings; and
     # the fast path with those settings, to tell the two gains apart.
-    default: dict[str, dict[str, Any]] = {"fp32_default_allocator": {}}
+    default: dict[str, dict[str, Any]] = {"fp32_default_allocator": variants["fp32"]}
     if "fp32_straightforward" in variants:
-        default = {"release_like": {"reuse_encoder_pass": False}, **default}
+        default = {"release_like": variants["fp32_straightforward"], **default}
     for name, (ms, gflop, faults) in time_updates(variants, batch_size, action_dim, repeats,
                                                   device, buf, default_allocator=default,
                                                   agent_name=agent_name).items():
@@ -366,7 +369,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     results["replay_bytes_per_transition"] = ReplayBuffer(
         1000, (3, 64, 64), action_dim, 3).bytes_per_transition()
     suites = ["train", "color_hard", "distracting_cs"]
-    results["env"] = env_speed(task, suites, 50 if quick else env_steps, device, agent_name)
+    results["env"] = env_speed(task, suites, 50 if quick else env_steps, device, agent_name,
+                               agent_config)
     results["config"] = {"agent": agent_name, "batch_size": batch_size,
                          "action_dim": action_dim, "repeats": repeats, "task": task}
     results["machine"] = {"cpu": cpu_model(), "cores": os.cpu_count(),
@@ -408,9 +412,24 @@ def format_table(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def agent_overrides(agent_name: str, items: list[str]) -> dict[str, Any]:
+    """`agent.KEY=VALUE` items, checked against the agent's config (one clear error)."""
+    from alda.config import build_dataclass, parse_overrides
+    from alda.errors import AldaError
+
+    keys = [f.name for f in dataclasses.fields(agent_class(agent_name).config_class)]
+    out: dict[str, Any] = {}
+    for key, value in parse_overrides(items, keys):
+        if not key.startswith("agent."):
+            raise AldaError(f"alda bench takes agent settings only (agent.KEY=VALUE), got {key}")
+        out[key.split(".", 1)[1]] = value
+    build_dataclass(agent_class(agent_name).config_class, out, prefix="agent")  # validate
+    return out
+
+
 def main(args: argparse.Namespace) -> int:
     r = run(batch_size=args.batch_size, action_dim=args.action_dim, repeats=args.repeats,
             quick=args.quick, compile_mode=args.compile, tune=args.tune_layers,
-            agent_name=args.agent)
+            agent_name=args.agent, agent_config=agent_overrides(args.agent, args.overrides))
     print(json.dumps(r, indent=2) if args.json else format_table(r))
     return 0

@@ -202,6 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_compare)
 
     p = sub.add_parser("bench", help="update and environment speed benchmark")
+    p.add_argument("overrides", nargs="*", help="the agent's settings, agent.KEY=VALUE "
+                   "(e.g. agent.augmentation=conv for svea)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--agent", default="alda", help="registered agent to time (default alda)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")

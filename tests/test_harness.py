@@ -120,6 +120,9 @@ def test_a_new_agent_is_one_file_through_every_public_command(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "toy update, batch 8" in out and "| fp32 |" in out
     assert "| fp32_default_allocator |" in out
+    # An agent's own settings are checked like any config key.
+    assert main(["bench", "--agent", "toy", "agent.lrr=1"]) == 2
+    assert "unknown config key 'agent.lrr'" in capsys.readouterr().err
     # Its keys are listed with a description each.
     assert main(["train", "--help-config", "--agent", "toy"]) == 0
     out = capsys.readouterr().out
