@@ -170,8 +170,17 @@ def build_dataclass(cls: type, values: dict[str, Any], prefix: str = "") -> Any:
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
+    # Keys a class has dropped, with the value that changed nothing: old run directories
+    # and checkpoints that hold that value still load; any other value is refused.
+    removed: dict[str, Any] = getattr(cls, "removed_keys", {})
     for key, value in values.items():
         full = f"{prefix}.{key}" if prefix else key
+        if key in removed and key not in names:
+            if value == removed[key]:
+                continue
+            raise AldaError(f"{full}={value!r} is no longer supported (the setting was "
+                            f"removed); this config can only be used with {full}="
+                            f"{removed[key]!r}")
         if key not in names:
             close = difflib.get_close_matches(key, names, n=1)
             hint = f" (did you mean {prefix + '.' if prefix else ''}{close[0]}?)" if close else ""

@@ -72,3 +72,15 @@ def test_every_preset_resolves_with_its_agent_and_the_papers_protocol(tmp_path):
             assert (cfg.train.steps, cfg.train.batch_size, cfg.train.eval_every) == (
                 500_000, 128, 10_000)
             assert cfg.train.eval_suites == ["train", "color_hard", "distracting_cs"]
+
+
+def test_a_removed_setting_loads_at_its_old_harmless_value_and_refuses_any_other():
+    from alda.agents import ALDAConfig
+    from alda.config import build_dataclass
+    from alda.errors import AldaError
+
+    # Runs and checkpoints written before agent.channels_last was dropped hold `false`.
+    cfg = build_dataclass(ALDAConfig, {"channels_last": False, "beta": 10.0}, prefix="agent")
+    assert cfg.beta == 10.0 and not hasattr(cfg, "channels_last")
+    with pytest.raises(AldaError, match="agent.channels_last=True is no longer supported"):
+        build_dataclass(ALDAConfig, {"channels_last": True}, prefix="agent")

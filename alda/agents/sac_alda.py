@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import torch
 from torch.nn import functional as F
@@ -55,6 +55,10 @@ CONV_LAYER_NAMES = (*(f"encoder.convs.{3 * i}" for i in range(4)),
 
 @dataclass
 class ALDAConfig(SACConfig):
+    # Dropped settings and the value under which old runs and checkpoints still load: the
+    # whole-network channels-last switch (measured slower, alda/fastpath.py).
+    removed_keys: ClassVar[dict[str, Any]] = {"channels_last": False}
+
     num_latents: int = option(12, "continuous latents per frame (the encoder's width)")
     values_per_latent: int = option(12, "codebook values per latent")
     beta: float = option(100.0, "inverse temperature of the association's softmax")
