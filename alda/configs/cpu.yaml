@@ -4,9 +4,9 @@
 # Fifteen CPU minutes do not solve the task (the untrained agent's near-zero constant
 # action already scores well on cartpole-balance); the run ends with the analysis of its
 # last step (reconstructions, latent traversals, codebook usage, the critic's values) and
-# a note on the preset that does solve it.
+# a note on the learning preset and what it reached.
 agent_name: alda
-note: "15 CPU minutes do not solve cartpole-balance. The learning preset does, in 120 minutes on a 2-core CPU: alda train --config cartpole_balance_cpu (results: docs/results/README.md)."
+note: "This short run cannot solve cartpole-balance. The learning preset takes 120 minutes of one CPU core and reached 911 (last evaluation 759, seed 1): alda train --config cartpole_balance_cpu (results: docs/results/README.md)."
 env:
   task: cartpole-balance
   action_repeat: 8
