@@ -73,7 +73,8 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     common = [f"agent_name={name}", "env.action_repeat=25", "env.image_size=32",
               "train.seed_steps=20", "train.seed_updates=1", "train.batch_size=4",
               "train.eval_episodes=0", "train.log_every=10", "train.threads=1",
-              "train.checkpoint_every=20", "agent.hidden_dim=16", "agent.embedding_size=16"]
+              "train.checkpoint_every=20", "agent.hidden_dim=16", "agent.embedding_size=16",
+              "train.analysis_frames=0"]
     if name == "svea":  # 32px frames fit 4 of its conv layers; conv needs no image folder
         common += ["agent.num_shared_layers=4", "agent.augmentation=conv"]
     run = tmp_path / name

@@ -24,7 +24,7 @@ from alda.train import Trainer, make_config
 TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
         "train.seed_steps=20", "train.seed_updates=4", "train.batch_size=8",
         "train.eval_episodes=2", "train.eval_suites=[train,color_hard]", "train.log_every=20",
-        "train.threads=1"]
+        "train.threads=1", "train.analysis_frames=0"]
 
 
 # ---------------------------------------------------------------- the toy agent
