@@ -72,8 +72,10 @@ def _load(args: argparse.Namespace):
 def _eval(args: argparse.Namespace) -> int:
     """By default the run's own protocol (its seed, episodes and environment settings), so
     the result is the run's eval.csv row for the checkpoint's step and this suite."""
+    import numpy as np
+
     from alda.envs import check_suite
-    from alda.evaluate import Evaluator
+    from alda.evaluate import Evaluator, eval_seed, run_episodes
 
     check_suite(args.suite)
     loaded = _load(args)
@@ -82,16 +84,15 @@ def _eval(args: argparse.Namespace) -> int:
     episodes = args.episodes or cfg.train.eval_episodes or 10
     evaluator = Evaluator(cfg.env, [args.suite], seed)
     try:
-        video_dir = Path(args.video).parent if args.video else None
-        (result,) = evaluator.evaluate(loaded.agent, episodes, video_dir)
-        if args.video:
-            Path(video_dir / f"{args.suite}.mp4").rename(args.video)
+        returns = run_episodes(loaded.agent, evaluator.env(args.suite), episodes,
+                               eval_seed(seed), video_path=args.video)
     finally:
         evaluator.close()
     protocol = "the run's protocol" if args.seed is None else f"seed {seed}"
-    print(f"{cfg.env.task} / {args.suite}: return {result.mean:.1f} +- {result.std:.1f} over "
-          f"{len(result.returns)} episodes (checkpoint step {step}, {protocol})")
-    print("returns: " + ", ".join(f"{r:.1f}" for r in result.returns))
+    print(f"{cfg.env.task} / {args.suite}: return {np.mean(returns):.1f} +- "
+          f"{np.std(returns):.1f} over {len(returns)} episodes (checkpoint step {step}, "
+          f"{protocol})")
+    print("returns: " + ", ".join(f"{r:.1f}" for r in returns))
     return 0
 
 
