@@ -330,6 +330,35 @@ class PixelDMC(gym.Env):
 
     # -- helpers -------------------------------------------------------------------------
 
+    def state_variables(self) -> tuple[list[str], np.ndarray]:
+        """The simulator's state as named sources of variation: each slide joint's
+        position, each hinge's angle as its cos and sin (an angle wraps around, its cos and
+        sin do not), a ball or free joint's coordinates, then every joint velocity. These
+        are the factors `alda analyze` scores the latents against."""
+        import mujoco
+
+        model, qpos, qvel = self.physics.model, self.physics.data.qpos, self.physics.data.qvel
+        names: list[str] = []
+        values: list[float] = []
+        velocity_names: list[str] = []
+        for j in range(model.njnt):
+            name = model.id2name(j, "joint") or f"joint{j}"
+            kind, adr = int(model.jnt_type[j]), int(model.jnt_qposadr[j])
+            if kind == mujoco.mjtJoint.mjJNT_HINGE:
+                names += [f"{name} cos", f"{name} sin"]
+                values += [float(np.cos(qpos[adr])), float(np.sin(qpos[adr]))]
+                velocity_names.append(f"{name} velocity")
+            elif kind == mujoco.mjtJoint.mjJNT_SLIDE:
+                names.append(f"{name} position")
+                values.append(float(qpos[adr]))
+                velocity_names.append(f"{name} velocity")
+            else:  # ball (quaternion, 3 dofs) or free (position + quaternion, 6 dofs)
+                width = 4 if kind == mujoco.mjtJoint.mjJNT_BALL else 7
+                names += [f"{name} qpos{i}" for i in range(width)]
+                values += [float(v) for v in qpos[adr:adr + width]]
+                velocity_names += [f"{name} velocity{i}" for i in range(width - 1)]
+        return names + velocity_names, np.concatenate([values, qvel]).astype(np.float64)
+
     def render_current(self) -> np.ndarray:
         """Render the current physics state through all distractions (HxWx3 uint8)."""
         return self._render_frame(store=False)
