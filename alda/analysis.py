@@ -1,14 +1,16 @@
-"""Looking inside the learned representation (paper, section 5 and appendix):
-reconstructions, codebook usage per latent, latent traversals, the correlation of each
-latent with the simulator's proprioceptive state, a probe of how much of that state
-(velocities included) can be read from what the critic sees: the associated latents of
-the whole frame stack, and the critic itself: its Q-values against the returns the
-policy actually obtained, and Q over a sweep of actions (does it tell actions apart?).
+"""Looking inside the learned representation (paper, section 5 and appendix), with
+numbers where the paper has pictures: reconstructions, codebook usage, latent traversals;
+disentanglement metrics (MIG, DCI, SAP: alda/disentanglement.py) of the latents against
+the simulator's state; the association at work under visual shifts (the same trajectory
+replayed in each shifted suite); latent trajectories beside the state over an episode; a
+probe of how much of the state (velocities included) can be read from what the critic
+sees; and the critic itself: its Q-values against the returns the policy obtained, and Q
+over a sweep of actions.
 
-Works on any registered agent: each part runs where the agent has what it reads, and is
-skipped with a line saying so otherwise.
+Works on any registered agent with an encoder: each part runs where the agent has what it
+reads, and is skipped with a line saying so otherwise.
 - latents: `encode_stack(obs) -> (N, k, L)` continuous latents of the frame stack;
-- association: `latent`, an `AssociativeLatent` (codebook usage, traversals);
+- association: `latent`, an `AssociativeLatent` (codebook usage, traversals, association);
 - decoder: `decoder(z) -> logits` (reconstructions, traversals);
 - critic: the SAC core's `embed_observation`, `critic_projection` and `critic`.
 """
@@ -23,6 +25,7 @@ import numpy as np
 import torch
 
 from alda.agents.base import Agent
+from alda.errors import AldaError
 from alda.latent import AssociativeLatent
 
 
@@ -42,16 +45,61 @@ def has_critic(agent: Agent) -> bool:
     return all(hasattr(agent, a) for a in ("embed_observation", "critic_projection", "critic"))
 
 
+def _require_latents(agent: Agent) -> None:
+    if not has_latents(agent):
+        from alda.agents import AGENTS
+
+        with_encoder = sorted(n for n, c in AGENTS.items() if callable(getattr(c, "encode_stack",
+                                                                              None)))
+        raise AldaError(f"alda analyze reads an agent's latents, and {agent.name} has no "
+                        f"encoder (no encode_stack); agents with one: {', '.join(with_encoder)}")
+
+
 @torch.no_grad()
-def collect(agent: Agent, env: Any, frames: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """Run the mean policy; keep each newest frame, its continuous and associated
-    latents, and the proprioceptive state from `info`."""
+def latents_of(agent: Agent, stacks: np.ndarray) -> dict[str, np.ndarray]:
+    """The latents of uint8 stacks (N, 3k, H, W), one encoder pass:
+    - `z`: the newest frame's continuous latents (N, L) and `z_stack` the whole stack's,
+      oldest first (N, k*L);
+    - `z_d`, `z_d_stack`: what the agent's latent model makes of them (associated,
+      quantised, rectified...), where it has one;
+    - `codes`: the codebook entry each latent is associated with, for an association."""
+    s = torch.as_tensor(stacks, device=agent.device)
+    z_stack = torch.cat([agent.encode_stack(chunk, compiled=False) for chunk in s.split(128)])
+    z = z_stack[:, -1]
+    out = {"z": z.cpu().numpy(), "z_stack": z_stack.flatten(1).cpu().numpy()}
+    if isinstance(getattr(agent, "latent", None), torch.nn.Module):
+        out["z_d"] = agent.latent(z).cpu().numpy()
+        out["z_d_stack"] = agent.latent(z_stack).flatten(1).cpu().numpy()
+    if has_association(agent):
+        out["codes"] = agent.latent.weights(z).argmax(-1).cpu().numpy()
+    return out
+
+
+def _sources(env: Any, info: dict[str, Any]) -> tuple[list[str], np.ndarray]:
+    """The named simulator state of the current step (PixelDMC.state_variables), or the
+    flattened observation in `info` with generic names for another environment."""
+    named = getattr(getattr(env, "unwrapped", env), "state_variables", None)
+    if callable(named):
+        return named()
+    state = np.asarray(info["state"], np.float64)
+    return [f"state_{i}" for i in range(len(state))], state
+
+
+@torch.no_grad()
+def collect(agent: Agent, env: Any, frames: int, seed: int = 0) -> dict[str, Any]:
+    """Run the mean policy; keep each observation, its latents, the simulator's state
+    (named sources, `state_variables`) and its physics state (to replay the same
+    trajectory under other visuals, `replay`)."""
     obs, info = env.reset(seed=seed)
-    stacks, states, actions, rewards, episodes, ends, tails = [], [], [], [], [], [], []
+    agent.reset()
+    stacks, states, physics, actions, rewards, episodes, ends, tails = ([] for _ in range(8))
     episode = 0
+    names: list[str] = []
     while len(stacks) < frames:
         stacks.append(obs)
-        states.append(info["state"])
+        names, state = _sources(env, info)
+        states.append(state)
+        physics.append(info.get("physics_state", np.zeros(0)))
         action = agent.act(obs, sample=False)
         obs, reward, term, trunc, info = env.step(action)
         actions.append(action)
@@ -61,32 +109,45 @@ def collect(agent: Agent, env: Any, frames: int, seed: int = 0) -> dict[str, np.
         if term or trunc:
             tails.append(obs)  # the state after a time-limit end: its value bootstraps
             obs, info = env.reset()
+            agent.reset()
             episode += 1
     if not (term or trunc):
         tails.append(obs)  # the data ends mid-episode
-    s = torch.as_tensor(np.stack(stacks), device=agent.device)
-    data = {"images": s[:, -3:].cpu().numpy(), "stacks": np.stack(stacks),
-            "states": np.stack(states),
-            "actions": np.stack(actions).astype(np.float32),
-            "rewards": np.asarray(rewards, np.float64),
-            "episodes": np.asarray(episodes), "ends": np.asarray(ends),
-            # (episodes, 3k, H, W): the observation after each episode's last step
-            "tail_stacks": np.stack(tails)}
+    data: dict[str, Any] = {
+        "images": np.stack(stacks)[:, -3:], "stacks": np.stack(stacks),
+        "states": np.stack(states), "state_names": names, "physics": np.stack(physics),
+        "actions": np.stack(actions).astype(np.float32),
+        "rewards": np.asarray(rewards, np.float64),
+        "episodes": np.asarray(episodes), "ends": np.asarray(ends),
+        # (episodes, 3k, H, W): the observation after each episode's last step
+        "tail_stacks": np.stack(tails)}
     if has_latents(agent):
-        # One encoder pass over the stacks; the newest frame's latents are the last row.
-        z_stack = torch.cat([agent.encode_stack(chunk, compiled=False)
-                             for chunk in s.split(128)])
-        z = z_stack[:, -1]
-        data["z"] = z.cpu().numpy()
-        # (N, k*L): the stack's continuous latents (and their association), oldest first
-        data["z_stack"] = z_stack.flatten(1).cpu().numpy()
-        if isinstance(getattr(agent, "latent", None), torch.nn.Module):
-            # What the latent model makes of them (associated, quantised, rectified...)
-            data["z_d"] = agent.latent(z).cpu().numpy()
-            data["z_d_stack"] = agent.latent(z_stack).flatten(1).cpu().numpy()
-        if has_association(agent):
-            data["codes"] = agent.latent.weights(z).argmax(-1).cpu().numpy()
+        data.update(latents_of(agent, data["stacks"]))
     return data
+
+
+def replay(env: Any, data: dict[str, Any], seed: int = 0) -> tuple[np.ndarray, float]:
+    """The observations of `data`'s trajectory seen in another suite's environment.
+
+    A suite changes only what the camera sees, and each environment draws its task's
+    randomness apart from its scene's (PixelDMC._seed_all), so the same seed and the same
+    actions give the same physics: each frame shows the state of the frame it pairs
+    with. Returns the stacks (N, 3k, H, W) and the largest physics-state difference from
+    `data`'s (0 when the pairing holds)."""
+    obs, info = env.reset(seed=seed)
+    stacks, gap = [], 0.0
+    n = len(data["stacks"])
+    for t in range(n):
+        stacks.append(obs)
+        ref = data["physics"][t]
+        if len(ref):
+            gap = max(gap, float(np.abs(np.asarray(info["physics_state"]) - ref).max()))
+        if t == n - 1:
+            break
+        obs, _, term, trunc, info = env.step(data["actions"][t])
+        if term or trunc:
+            obs, info = env.reset()
+    return np.stack(stacks), gap
 
 
 def state_probe(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
@@ -180,27 +241,34 @@ def decode(agent: Agent, z_d: np.ndarray) -> np.ndarray:
     return (torch.sigmoid(logits) * 255).round().byte().cpu().numpy()
 
 
-def _grid(rows: list[np.ndarray]) -> np.ndarray:
-    """rows of (N, 3, H, W) uint8 -> one (H*R, W*N, 3) image."""
-    return np.concatenate([np.concatenate(list(r.transpose(0, 2, 3, 1)), axis=1)
-                           for r in rows], axis=0)
+def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: int = 0,
+            quiet: bool = False, shifted: dict[str, Any] | None = None,
+            step: int | None = None) -> dict[str, Any]:
+    """Write into `out` what applies to `agent`, collected with its mean policy in `env`
+    and, for the metrics and the association, on the same trajectory replayed in each of
+    the `shifted` suites' environments (name -> environment):
 
+    - reconstructions.png, traversals.png (decoder); codebook_usage.png/.csv
+      (association);
+    - disentanglement.csv (MIG, DCI, SAP per suite and latent kind), importance.csv and
+      importance.png (DCI latent-to-state importance), state_correlation.png/.csv,
+      state_probe.csv, latent_trajectories.png;
+    - association.csv/.png: how far the association moves the encoder's output, and how
+      often the same state maps to the same codebook entries under other visuals;
+    - q_values.png/.csv (critic).
 
-def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500,
-            seed: int = 0, quiet: bool = False) -> dict[str, Any]:
-    """Write into `out` what applies to `agent`: reconstructions.png, traversals.png,
-    codebook_usage.png/.csv, state_correlation.png/.csv, state_probe.csv and
-    q_values.png/.csv. Returns summary numbers, the files written ("files") and the parts
-    skipped with the reason ("skipped")."""
-    import matplotlib
+    Returns summary numbers, the files written ("files") and the parts skipped with the
+    reason ("skipped"). An agent without an encoder is an AldaError."""
+    from alda import analysis_figures as figures
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    _require_latents(agent)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    suite = getattr(getattr(env, "unwrapped", env), "suite", "train")
+    at = f"{agent.name}, checkpoint step {step}" if step is not None else agent.name
     data = collect(agent, env, frames, seed)
-    summary: dict[str, Any] = {"frames": len(data["images"])}
+    names = data["state_names"]
+    summary: dict[str, Any] = {"frames": len(data["images"]), "suite": suite}
     files: list[str] = []
     skipped: dict[str, str] = {}
 
@@ -209,108 +277,199 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500,
         if not quiet:
             print(f"alda analyze: skipped {part}: {why}")
 
-    latents = has_latents(agent)
-    # The latents the decoder and the critic read: associated where there is an
-    # association, else the continuous ones.
-    z_read = data.get("z_d", data.get("z"))
+    # The latents the decoder and the critic read: after the agent's latent model where it
+    # has one (associated, quantised...), else the encoder's output.
+    read = "z_d" if "z_d" in data else "z"
+    views = {suite: {k: data[k] for k in ("z", "z_d", "codes") if k in data}}
+    gaps = {}
+    for name, shifted_env in (shifted or {}).items():
+        stacks, gaps[name] = replay(shifted_env, data, seed)
+        views[name] = latents_of(agent, stacks)
+        views[name]["images"] = stacks[:, -3:]
+    if gaps:
+        # 0 when each shifted frame shows exactly the state of the frame it pairs with.
+        summary["replay_max_physics_difference"] = max(gaps.values())
 
-    if latents and has_decoder(agent):
-        # Reconstructions: originals over their decodings.
+    if has_decoder(agent):
         idx = np.linspace(0, len(data["images"]) - 1, 8).astype(int)
-        recon = decode(agent, z_read[idx])
-        plt.imsave(out / "reconstructions.png", _grid([data["images"][idx], recon]))
+        figures.reconstructions(data["images"][idx], decode(agent, data[read][idx]),
+                                f"reconstructions: {suite}, {at}", out / "reconstructions.png")
         files.append("reconstructions.png")
-        mse = ((decode(agent, z_read).astype(np.float64) - data["images"]) / 255.0) ** 2
+        mse = ((decode(agent, data[read]).astype(np.float64) - data["images"]) / 255.0) ** 2
         summary["psnr_db"] = float(np.mean(-10 * np.log10(mse.reshape(len(mse), -1).mean(1)
                                                           + 1e-10)))
     else:
-        skip("reconstructions", f"{agent.name} has no decoder" if latents
-             else f"{agent.name} has no latents (encode_stack)")
+        skip("reconstructions", f"{agent.name} has no decoder")
 
     if has_association(agent):
-        n_lat, n_val = agent.latent.codebook.shape
-        # Codebook usage: how often each memory wins, per latent.
-        usage = np.stack([np.bincount(data["codes"][:, j], minlength=n_val)
-                          for j in range(n_lat)]) / len(data["codes"])
-        with open(out / "codebook_usage.csv", "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["latent"] + [f"value_{k}" for k in range(n_val)])
-            for j in range(n_lat):
-                w.writerow([j] + [f"{u:.4f}" for u in usage[j]])
-        fig, ax = plt.subplots(figsize=(6, 5))
-        im = ax.imshow(usage, cmap="viridis", vmin=0)
-        ax.set(xlabel="codebook value index", ylabel="latent", title="codebook usage")
-        fig.colorbar(im)
-        fig.savefig(out / "codebook_usage.png", dpi=100)
-        plt.close(fig)
-        files += ["codebook_usage.png", "codebook_usage.csv"]
-        summary["active_latents"] = int((usage.max(1) < 0.99).sum())  # codes that vary
-        summary["codes_used_per_latent"] = (usage > 0.01).sum(1).tolist()
-        if has_decoder(agent):
-            # Traversals: each row moves one latent through its codebook, others fixed.
-            base = data["z_d"][len(data["z_d"]) // 2]
-            codebook = agent.latent.codebook.detach().cpu().numpy()
-            rows = []
-            for j in range(n_lat):
-                zs = np.repeat(base[None], n_val, 0)
-                zs[:, j] = codebook[j]
-                rows.append(decode(agent, zs))
-            plt.imsave(out / "traversals.png", _grid(rows))
-            files.append("traversals.png")
+        files += _association_parts(agent, data, views, suite, at, out, summary)
     else:
-        skip("codebook usage and traversals", f"{agent.name} has no associative latent")
+        skip("codebook usage, traversals and association",
+             f"{agent.name} has no associative latent")
 
     s = data["states"]
-    if latents:
-        # Correlation of each latent with each proprioceptive state variable.
-        zc, sc = z_read - z_read.mean(0), s - s.mean(0)
-        denom = np.outer(np.sqrt((zc**2).sum(0)), np.sqrt((sc**2).sum(0))) + 1e-12
-        corr = (zc.T @ sc) / denom
-        np.savetxt(out / "state_correlation.csv", corr, delimiter=",", fmt="%.4f")
-        fig, ax = plt.subplots(figsize=(8, 5))
-        im = ax.imshow(np.abs(corr), cmap="magma", vmin=0, vmax=1, aspect="auto")
-        ax.set(xlabel="proprioceptive state variable", ylabel="latent",
-               title="|correlation| latent vs state")
-        fig.colorbar(im)
-        fig.savefig(out / "state_correlation.png", dpi=100)
-        plt.close(fig)
-        files += ["state_correlation.png", "state_correlation.csv"]
-        summary["max_abs_state_correlation_per_latent"] = np.abs(corr).max(1).round(3).tolist()
-        summary["encoder_output_range"] = [float(data["z"].min()), float(data["z"].max())]
+    # Correlation of each latent with each state variable.
+    zc, sc = data[read] - data[read].mean(0), s - s.mean(0)
+    denom = np.outer(np.sqrt((zc**2).sum(0)), np.sqrt((sc**2).sum(0))) + 1e-12
+    corr = (zc.T @ sc) / denom
+    with open(out / "state_correlation.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["latent", *names])
+        for j, row in enumerate(corr):
+            w.writerow([j, *[f"{v:.4f}" for v in row]])
+    figures.heatmap(np.abs(corr), out / "state_correlation.png",
+                    f"|correlation| of latent and state: {suite}, {at}", names, "latent",
+                    "|Pearson correlation|", vmax=1.0)
+    files += ["state_correlation.png", "state_correlation.csv"]
+    summary["max_abs_state_correlation_per_latent"] = np.abs(corr).max(1).round(3).tolist()
+    summary["encoder_output_range"] = [float(data["z"].min()), float(data["z"].max())]
 
-        # What the critic sees: the (associated) latents of the whole stack, against the
-        # continuous ones before association (what the association keeps).
-        names = [n for n in ("z_d_stack", "z_stack") if n in data]
-        probe = {name: state_probe(data[name], s) for name in names}
-        with open(out / "state_probe.csv", "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["features"] + [f"state_{i}" for i in range(s.shape[1])])
-            for name, r2 in probe.items():
-                w.writerow([name] + [f"{v:.4f}" for v in r2])
-        files.append("state_probe.csv")
-        if "z_d_stack" in probe:
-            summary["state_probe_r2_associated_stack"] = probe["z_d_stack"].round(3).tolist()
-        summary["state_probe_r2_continuous_stack"] = probe["z_stack"].round(3).tolist()
+    # What the critic sees: the (associated) latents of the whole stack, against the
+    # continuous ones before association (what the association keeps).
+    probe = {k: state_probe(data[k], s) for k in ("z_d_stack", "z_stack") if k in data}
+    with open(out / "state_probe.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["features", *names])
+        for k, r2 in probe.items():
+            w.writerow([k, *[f"{v:.4f}" for v in r2]])
+    files.append("state_probe.csv")
+    if "z_d_stack" in probe:
+        summary["state_probe_r2_associated_stack"] = probe["z_d_stack"].round(3).tolist()
+    summary["state_probe_r2_continuous_stack"] = probe["z_stack"].round(3).tolist()
+
+    if len(s) >= MIN_METRIC_FRAMES:
+        files += _disentanglement_parts(views, s, names, read, at, out, summary, seed)
     else:
-        skip("state correlation and probe", f"{agent.name} has no latents (encode_stack)")
+        skip("disentanglement metrics", f"they need at least {MIN_METRIC_FRAMES} frames "
+             f"(got {len(s)}; alda analyze --frames)")
+
+    first = data["episodes"] == 0
+    repeat = int(getattr(getattr(env, "unwrapped", env), "action_repeat", 1))
+    figures.trajectories(data[read][first], s[first], names, out / "latent_trajectories.png",
+                         f"first episode, {first.sum()} agent steps: {suite}, {at}", repeat)
+    files.append("latent_trajectories.png")
 
     summary["episode_returns"] = [
         round(float(data["rewards"][data["episodes"] == e].sum()), 1)
         for e in range(int(data["episodes"].max()) + 1)]
     summary["mean_abs_action"] = np.abs(data["actions"]).mean(0).round(3).tolist()
     if has_critic(agent):
-        files += _critic_figures(agent, data, out, summary)
+        files += _critic_figures(agent, data, out, summary, f"{suite}, {at}")
     else:
         skip("critic diagnostics", f"{agent.name} has no SAC critic")
     summary["files"], summary["skipped"] = files, skipped
     return summary
 
 
+MIN_METRIC_FRAMES = 50  # below this the held-out fifth of DCI has too few samples
+
+METRICS = ("mig", "dci_disentanglement", "dci_completeness", "dci_informativeness", "sap")
+
+
+def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.ndarray,
+                           names: list[str], read: str, at: str, out: Path,
+                           summary: dict[str, Any], seed: int) -> list[str]:
+    """MIG, DCI and SAP of each suite's latents against the state of the frames they
+    show, for the encoder's output and, where there is one, the latent model's."""
+    from alda import analysis_figures as figures
+    from alda.disentanglement import evaluate
+
+    kinds = [("encoder_output", "z")] + ([("latent_model", "z_d")] if read == "z_d" else [])
+    rows, per_suite = [], {}
+    for suite, view in views.items():
+        for kind, key in kinds:
+            scores = evaluate(view[key], states, names, seed=seed)
+            rows.append({"suite": suite, "latents": kind, **scores.row(),
+                         "dropped": " ".join(scores.dropped)})
+            if key == read:
+                per_suite[suite] = (scores.importance, scores.sources)
+    with open(out / "disentanglement.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["suite", "latents", *METRICS, "dropped"])
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: f"{v:.4f}" if isinstance(v, float) else v for k, v in r.items()})
+    with open(out / "importance.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["suite", "latent", "state_variable", "importance"])
+        for suite, (matrix, scored) in per_suite.items():
+            for j in range(matrix.shape[0]):
+                for i, name in enumerate(scored):
+                    w.writerow([suite, j, name, f"{matrix[j, i]:.5f}"])
+    figures.importance(per_suite, out / "importance.png",
+                       f"DCI importance of each latent for each state variable ({at}); "
+                       "the trajectory of the first panel, seen in each suite")
+    summary["disentanglement"] = {f"{r['suite']}/{r['latents']}": {
+        m: round(r[m], 3) for m in METRICS} for r in rows}
+    return ["disentanglement.csv", "importance.csv", "importance.png"]
+
+
+def _association_parts(agent: Agent, data: dict[str, Any], views: dict[str, dict], suite: str,
+                       at: str, out: Path, summary: dict[str, Any]) -> list[str]:
+    """Codebook usage, traversals and the association at work in each suite."""
+    from alda import analysis_figures as figures
+
+    files = []
+    codebook = agent.latent.codebook.detach().float().cpu().numpy()
+    n_lat, n_val = codebook.shape
+    # Codebook usage: how often each memory wins, per latent.
+    usage = np.stack([np.bincount(data["codes"][:, j], minlength=n_val)
+                      for j in range(n_lat)]) / len(data["codes"])
+    with open(out / "codebook_usage.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["latent"] + [f"value_{k}" for k in range(n_val)])
+        for j in range(n_lat):
+            w.writerow([j] + [f"{u:.4f}" for u in usage[j]])
+    figures.heatmap(usage, out / "codebook_usage.png", f"codebook usage: {suite}, {at}",
+                    [str(k) for k in range(n_val)], "latent", "fraction of frames",
+                    xlabel="codebook entry (sorted by value)")
+    files += ["codebook_usage.png", "codebook_usage.csv"]
+    summary["active_latents"] = int((usage.max(1) < 0.99).sum())  # codes that vary
+    summary["codes_used_per_latent"] = (usage > 0.01).sum(1).tolist()
+    if has_decoder(agent):
+        # Traversals: each row moves one latent through its codebook, the others fixed.
+        base = data["z_d"][len(data["z_d"]) // 2]
+        rows = []
+        for j in range(n_lat):
+            zs = np.repeat(base[None], n_val, 0)
+            zs[:, j] = codebook[j]
+            rows.append(decode(agent, zs))
+        figures.traversals(rows, codebook, f"latent traversals: {suite}, {at}",
+                           out / "traversals.png")
+        files.append("traversals.png")
+
+    # The association at work: the distance it moves each encoder output (onto the
+    # codebook), and whether a state maps to the same entries under other visuals.
+    with open(out / "association.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["suite", "mean_displacement", "median_displacement",
+                    "p95_displacement", "mean_distance_to_nearest_entry",
+                    "same_entry_as_" + suite])
+        displacement, agreement = {}, {}
+        for name, view in views.items():
+            d = np.abs(view["z"] - view["z_d"])
+            nearest = np.abs(view["z"][:, :, None] - codebook[None]).min(-1)
+            same = float((view["codes"] == data["codes"]).mean())
+            displacement[name] = d
+            if name != suite:
+                agreement[name] = same
+            w.writerow([name, f"{d.mean():.4f}", f"{np.median(d):.4f}",
+                        f"{np.percentile(d, 95):.4f}", f"{nearest.mean():.4f}",
+                        f"{same:.4f}"])
+            summary.setdefault("association", {})[name] = {
+                "mean_displacement": round(float(d.mean()), 4),
+                "same_entry_as_" + suite: round(same, 4)}
+    figures.association(displacement, agreement, out / "association.png",
+                        f"the association at work: {at}")
+    return files + ["association.csv", "association.png"]
+
+
 def _critic_figures(agent: Agent, data: dict[str, np.ndarray], out: Path,
-                    summary: dict[str, Any]) -> list[str]:
+                    summary: dict[str, Any], title: str) -> list[str]:
     """The critic: its values against the returns that followed, and over an action
     sweep (q_values.csv/png); adds its numbers to `summary`."""
-    import matplotlib.pyplot as plt
+    from alda.analysis_figures import _plt
+
+    plt = _plt()
 
     critic = critic_diagnostics(agent, data)
     q, ret, sweep, grid = critic["q"], critic["returns"], critic["sweep"], critic["grid"]
@@ -330,7 +489,8 @@ def _critic_figures(agent: Agent, data: dict[str, np.ndarray], out: Path,
     ax = axes[0, 0]
     ax.plot(q, label="Q(s, a) of the action taken")
     ax.plot(ret, label="discounted return that followed")
-    ax.set(xlabel="agent step", ylabel="value", title="critic against returns")
+    ax.set(xlabel="agent step", ylabel="value (discounted reward)",
+           title="critic against returns")
     ax.legend(fontsize=8)
     for d in range(n_act):
         ax = axes[0, 1 + d]
@@ -344,6 +504,7 @@ def _critic_figures(agent: Agent, data: dict[str, np.ndarray], out: Path,
                title=f"Q(s, a) - max_a Q, action {d} swept")
         ax.legend(fontsize=8, loc="upper right")
         fig.colorbar(im, ax=ax)
+    fig.suptitle(f"critic: {title}", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "q_values.png", dpi=100)
     plt.close(fig)

@@ -100,11 +100,25 @@ def _analyze(args: argparse.Namespace) -> int:
     import json
 
     from alda.analysis import analyze
+    from alda.envs import check_suite
     from alda.evaluate import make_suite_env
 
     loaded = _load(args)
-    env = make_suite_env(loaded.config.env, args.suite, args.seed)
-    summary = analyze(loaded.agent.eval(), env, args.out, frames=args.frames, seed=args.seed)
+    suite = check_suite(args.suite)
+    # By default the metrics and the association are also read on the run's own
+    # evaluation suites: the zero-shot shifts it was tested on.
+    if args.shifted is None:
+        shifted = [s for s in loaded.config.train.eval_suites if s != suite]
+    else:
+        shifted = [check_suite(s) for s in args.shifted.split(",") if s and s != suite]
+    env = make_suite_env(loaded.config.env, suite, args.seed)
+    envs = {name: make_suite_env(loaded.config.env, name, args.seed) for name in shifted}
+    try:
+        summary = analyze(loaded.agent.eval(), env, args.out, frames=args.frames,
+                          seed=args.seed, shifted=envs, step=loaded.step)
+    finally:
+        for e in [env, *envs.values()]:
+            e.close()
     for key, value in summary.items():
         print(f"{key}: {json.dumps(value)}")
     print(f"wrote {', '.join(summary.get('files', []))} to {args.out}")
@@ -117,11 +131,14 @@ def _compare(args: argparse.Namespace) -> int:
     labels = args.labels.split(",") if args.labels else [Path(r).name for r in args.runs]
     if len(labels) != len(args.runs):
         raise AldaError(f"--labels has {len(labels)} names for {len(args.runs)} runs")
+    from alda.report import check_one_task, load_run
+
     runs = {}
     for label, run in zip(labels, args.runs):
         if not (Path(run) / "eval.csv").is_file():
             raise AldaError(f"{run} is not a run directory (no eval.csv)")
         runs[label] = run
+    check_one_task([load_run(run) for run in runs.values()])
     # The pace column compares wall-clock at a step every run reached: the last one the
     # shortest run logged.
     clocks = {label: step_clock(run) for label, run in runs.items()}
@@ -139,6 +156,17 @@ def _compare(args: argparse.Namespace) -> int:
         print(f"| {label} | {len(pts)} | {best:.1f} | {reached} | {pace} |")
     out = plot_comparison(runs, args.out, args.suite)
     print(f"wrote {out}")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from alda.report import report
+
+    by = [k for k in (args.by or "").split(",") if k]
+    result = report(args.runs, args.out, by=by, reps=args.reps, seed=args.seed)
+    print((Path(args.out) / "report.md").read_text())
+    print(f"wrote report.md, final_returns.csv and {len(result['figures'])} figure(s) to "
+          f"{args.out} ({result['runs']} runs)")
     return 0
 
 
@@ -181,11 +209,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", help="save the first episode as this mp4 file")
     p.set_defaults(func=_eval)
 
-    p = sub.add_parser("analyze", help="reconstructions, codebook usage, traversals, "
-                       "latent-state correlation, state probe and critic values of a "
-                       "checkpoint")
+    p = sub.add_parser("analyze", help="disentanglement metrics (MIG, DCI, SAP) against "
+                       "the simulator's state, the association under visual shifts, "
+                       "reconstructions, traversals, latent trajectories and critic values "
+                       "of a checkpoint")
     p.add_argument("checkpoint")
-    p.add_argument("--suite", default="train")
+    p.add_argument("--suite", default="train", help="suite the policy acts in (default train)")
+    p.add_argument("--shifted", default=None, help="comma-separated suites the same "
+                   "trajectory is replayed in for the metrics and the association (default: "
+                   "the run's evaluation suites; '' for none)")
     p.add_argument("--frames", type=int, default=500)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--colors")
@@ -201,6 +233,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--level", type=float, default=800.0, help="return to time (default 800)")
     p.add_argument("--out", default="compare.png")
     p.set_defaults(func=_compare)
+
+    p = sub.add_parser("report", help="runs grouped by task and agent: mean curves over "
+                       "seeds with 95%% bootstrap intervals per suite, final returns (IQM) "
+                       "and disentanglement numbers")
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR",
+                   help="run directories, or a directory holding them (a sweep's root)")
+    p.add_argument("--out", default="report")
+    p.add_argument("--by", help="comma-separated config keys that also split the groups, "
+                   "e.g. agent.beta,train.batch_size")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    p.set_defaults(func=_report)
 
     p = sub.add_parser("bench", help="update and environment speed benchmark")
     p.add_argument("overrides", nargs="*", help="the agent's settings, agent.KEY=VALUE "

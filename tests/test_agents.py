@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from alda.agents import AGENTS, make
+from alda.agents import AGENTS, load_agent, make
+from alda.analysis import analyze
+from alda.envs import make_env
 from alda.replay import Batch
 from alda.train import Trainer, make_config
 
@@ -81,8 +83,15 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     Trainer(make_config("cpu", common + ["train.steps=21"]), run, quiet=True).run()
     cfg = make_config("cpu", common + ["train.steps=22"])
     Trainer(cfg, run, resume=True, quiet=True).run()
-    state = torch.load(sorted((run / "checkpoints").glob("step_*.pt"))[-1], weights_only=True)
+    ckpt = sorted((run / "checkpoints").glob("step_*.pt"))[-1]
+    state = torch.load(ckpt, weights_only=True)
     assert state["agent_name"] == name and state["step"] == 22 and state["updates"] == 2
+    # Every agent has an encoder, so alda analyze scores its latents against the state.
+    loaded = load_agent(ckpt)
+    env = make_env("cartpole-balance", image_size=32, action_repeat=25)
+    summary = analyze(loaded.agent.eval(), env, tmp_path / "analysis", frames=50, quiet=True)
+    assert "disentanglement.csv" in summary["files"], summary["skipped"]
+    assert set(summary["disentanglement"]) >= {"train/encoder_output"}
 
 
 def test_qlae_quantises_by_argmin_and_its_two_losses_train_codebook_and_encoder():

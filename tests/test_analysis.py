@@ -1,42 +1,80 @@
 """`alda.analysis` on real renders: every picture and table is written and consistent."""
 
+import csv
+
 import numpy as np
+import pytest
 import torch
 
 from alda.agents import make
-from alda.analysis import analyze, collect, critic_diagnostics, discounted_returns, state_probe
+from alda.analysis import (
+    analyze,
+    collect,
+    critic_diagnostics,
+    discounted_returns,
+    latents_of,
+    replay,
+    state_probe,
+)
 from alda.envs import make_env
+from alda.errors import AldaError
 
 
 def test_analysis_outputs(tmp_path):
     env = make_env("cartpole-balance", image_size=32, action_repeat=25)
+    shifted = make_env("cartpole-balance", suite="color_hard", image_size=32,
+                       action_repeat=25)
     torch.manual_seed(0)
     agent = make("alda", env.observation_space.shape, 1,
                  {"hidden_dim": 32, "embedding_size": 32}).eval()
     data = collect(agent, env, frames=30)
     assert data["images"].shape == (30, 3, 32, 32)
-    assert data["states"].shape[0] == 30 and data["codes"].shape == (30, 12)
+    assert data["states"].shape == (30, 5) and data["codes"].shape == (30, 12)
+    assert data["state_names"] == ["slider position", "hinge_1 cos", "hinge_1 sin",
+                                   "slider velocity", "hinge_1 velocity"]
     # The associated latents are codebook values picked by the codes (beta = 100).
     codebook = agent.latent.codebook.detach().numpy()
     picked = codebook[np.arange(12), data["codes"]]
     assert np.abs(picked - data["z_d"]).mean() < 0.05
-    summary = analyze(agent, env, tmp_path, frames=30)
+    summary = analyze(agent, env, tmp_path, frames=60, shifted={"color_hard": shifted},
+                      step=7)
     assert data["z_d_stack"].shape == data["z_stack"].shape == (30, 3 * 12)
     # The stack's newest frame is the frame `z` encodes.
     # (equal up to float summation order: the two passes batch different frames)
     assert np.allclose(data["z_stack"][:, -12:], data["z"], atol=1e-4)
     for name in ("reconstructions.png", "traversals.png", "codebook_usage.png",
                  "codebook_usage.csv", "state_correlation.png", "state_correlation.csv",
-                 "state_probe.csv", "q_values.png", "q_values.csv"):
+                 "state_probe.csv", "q_values.png", "q_values.csv", "disentanglement.csv",
+                 "importance.csv", "importance.png", "association.csv", "association.png",
+                 "latent_trajectories.png"):
         assert (tmp_path / name).is_file(), name
+    assert summary["skipped"] == {}
+    # The shifted suite replays the same physics: each colour_hard frame shows the state
+    # of the training frame it pairs with.
+    assert summary["replay_max_physics_difference"] == 0.0
+    with open(tmp_path / "disentanglement.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["suite"], r["latents"]) for r in rows] == [
+        ("train", "encoder_output"), ("train", "latent_model"),
+        ("color_hard", "encoder_output"), ("color_hard", "latent_model")]
+    for r in rows:
+        for m in ("mig", "dci_disentanglement", "dci_completeness", "dci_informativeness",
+                  "sap"):
+            assert 0.0 <= float(r[m]) <= 1.0, (r, m)
+    with open(tmp_path / "association.csv") as f:
+        assoc = {r["suite"]: r for r in csv.DictReader(f)}
+    # The training suite agrees with itself; displacement is a distance (>= 0).
+    assert float(assoc["train"]["same_entry_as_train"]) == 1.0
+    assert 0.0 <= float(assoc["color_hard"]["same_entry_as_train"]) <= 1.0
+    assert float(assoc["color_hard"]["mean_displacement"]) >= 0.0
     usage = np.loadtxt(tmp_path / "codebook_usage.csv", delimiter=",", skiprows=1)[:, 1:]
     assert usage.shape == (12, 12) and np.allclose(usage.sum(1), 1.0, atol=1e-3)
-    corr = np.loadtxt(tmp_path / "state_correlation.csv", delimiter=",")
+    corr = np.loadtxt(tmp_path / "state_correlation.csv", delimiter=",", skiprows=1)[:, 1:]
     assert corr.shape == (12, data["states"].shape[1]) and np.all(np.abs(corr) <= 1 + 1e-6)
-    assert summary["frames"] == 30 and summary["psnr_db"] > 0
+    assert summary["frames"] == 60 and summary["psnr_db"] > 0
     assert len(summary["state_probe_r2_associated_stack"]) == data["states"].shape[1]
     rows = np.genfromtxt(tmp_path / "q_values.csv", delimiter=",", names=True)
-    assert len(rows) == 30 and len(summary["q_spread_over_actions"]) == 1
+    assert len(rows) == 60 and len(summary["q_spread_over_actions"]) == 1
     # Within an episode the returns obey G_t = r_t + discount * G_{t+1}.
     same = rows["episode"][1:] == rows["episode"][:-1]
     g = rows["reward"][:-1] + 0.99 * rows["discounted_return"][1:]
@@ -93,3 +131,37 @@ def test_evaluation_video_is_a_decodable_mp4(tmp_path):
     assert len(decoded) == 6 and decoded[0].shape == (64, 64, 3)
     # Brightness follows the frames (lossy codec: approximately).
     assert abs(float(decoded[5].mean()) - 100) < 8 and float(decoded[0].mean()) < 8
+
+
+def test_replay_pairs_frames_with_the_same_state():
+    """The same actions from the same seed in another suite give the same physics, so a
+    replayed frame differs from its training frame only in what the camera sees."""
+    env = make_env("cartpole-balance", image_size=32, action_repeat=50)
+    torch.manual_seed(0)
+    agent = make("alda", env.observation_space.shape, 1,
+                 {"hidden_dim": 32, "embedding_size": 32}).eval()
+    data = collect(agent, env, frames=25, seed=3)  # 20-step episodes: crosses a reset
+    assert data["episodes"].max() == 1
+    same, gap = replay(make_env("cartpole-balance", image_size=32, action_repeat=50),
+                       data, seed=3)
+    assert gap == 0.0 and np.array_equal(same, data["stacks"])
+    other, gap = replay(make_env("cartpole-balance", suite="color_hard", image_size=32,
+                                 action_repeat=50), data, seed=3)
+    assert gap == 0.0 and other.shape == data["stacks"].shape
+    assert not np.array_equal(other, data["stacks"])
+    # A different seed starts elsewhere: the check sees it.
+    assert replay(make_env("cartpole-balance", image_size=32, action_repeat=50), data,
+                  seed=4)[1] > 0
+    assert latents_of(agent, other)["z"].shape == (25, 12)
+
+
+def test_agent_without_encoder_is_one_clear_error(tmp_path):
+    class NoEncoder(torch.nn.Module):
+        name = "toy"
+
+        def act(self, obs, sample):
+            return np.zeros(1, np.float32)
+
+    env = make_env("cartpole-balance", image_size=32, action_repeat=50)
+    with pytest.raises(AldaError, match="toy has no encoder.*agents with one: .*alda"):
+        analyze(NoEncoder(), env, tmp_path, frames=5)

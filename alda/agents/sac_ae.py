@@ -130,6 +130,12 @@ class SACAE(SAC):
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
         return self.feature(obs)
 
+    def encode_stack(self, obs: torch.Tensor, target: bool = False,
+                     compiled: bool = True) -> torch.Tensor:
+        """uint8 stacks (B, 3k, H, W) -> the stack's latent, (B, 1, feature_dim): what
+        `alda analyze` scores against the state."""
+        return self.feature(obs, target)[:, None]
+
     def embed(self, batch: Batch, role: str) -> torch.Tensor:
         if role == "target":
             return self.feature(batch.next_obs, target=True)

@@ -110,6 +110,15 @@ class SVEA(SAC):
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
         return self.cnn(obs)
 
+    def encode_stack(self, obs: torch.Tensor, target: bool = False,
+                     compiled: bool = True) -> torch.Tensor:
+        """uint8 stacks (B, 3k, H, W) -> the stack's latent, (B, 1, feature_dim): the
+        critic's projection of the shared CNN's features, the compact code of SVEA's
+        encoder (Hansen et al. 2021), which `alda analyze` scores against the state."""
+        cnn = self.cnn_target if target else self.cnn
+        projection = self.critic_projection_target if target else self.critic_projection
+        return projection(cnn(obs))[:, None]
+
     def embed(self, views: Views, role: str) -> torch.Tensor:
         if role == "target":
             return self.cnn_target(views.next_obs)
