@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import time
 from dataclasses import asdict, dataclass, field
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from alda import rng
 from alda.agents import agent_class, config_classes, make
 from alda.checkpoint import CheckpointDir
 from alda.config import Config, to_dict
@@ -234,9 +236,12 @@ class Trainer:
         if t.threads:
             torch.set_num_threads(t.threads)
         if t.deterministic:
-            torch.use_deterministic_algorithms(True)
             if self.device.type == "cuda":
+                # cuBLAS is deterministic only with a fixed workspace (CUDA docs,
+                # "Reproducibility"); set before the first cuBLAS call of the process.
+                os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
                 torch.backends.cudnn.benchmark = False
+            torch.use_deterministic_algorithms(True)
         torch.manual_seed(t.seed)
         self.rng = np.random.default_rng(t.seed)  # random seed-phase actions
 
@@ -272,9 +277,7 @@ class Trainer:
                 "obs_shape": list(self.env.observation_space.shape),
                 "action_dim": self.action_dim, "agent": self.agent.train_state(),
                 **{k: v for k, v in asdict(self.state).items() if k != "elapsed"},
-                "elapsed": self._elapsed(),
-                "torch_rng": torch.get_rng_state(),
-                "action_rng": json.dumps(self.rng.bit_generator.state)}
+                "elapsed": self._elapsed(), **rng.capture(self.rng)}
 
     def save_checkpoint(self) -> Path:
         path = self.checkpoints.dir / f"step_{self.state.step:09d}.pt"
@@ -285,7 +288,9 @@ class Trainer:
         return self.checkpoints.save(self.state.step, self._checkpoint_state())
 
     def _resume(self) -> None:
-        found = self.checkpoints.latest_good(self.device)
+        # Read onto the CPU whatever device wrote it; the agent copies each tensor into its
+        # parameter's device (alda/rng.py).
+        found = self.checkpoints.latest_good("cpu")
         if found is None:
             raise AldaError(f"cannot resume {self.run_dir}: no readable checkpoint in "
                             f"{self.checkpoints.dir}")
@@ -296,8 +301,8 @@ class Trainer:
         self.agent.load_train_state(saved["agent"])
         fields = TrainState.__dataclass_fields__
         self.state = TrainState(**{k: saved[k] for k in fields if k in saved})
-        torch.set_rng_state(saved["torch_rng"])
-        self.rng.bit_generator.state = json.loads(saved["action_rng"])
+        for note in rng.restore(saved, self.rng, cuda=self.device.type == "cuda"):
+            print(f"alda: note: {note}")
         buffer_dir = path.with_suffix(".buffer")
         if buffer_dir.is_dir():
             self.replay.load(buffer_dir)
@@ -496,12 +501,20 @@ class Trainer:
         return summary
 
     def _analyze(self) -> list[str]:
-        """What `alda analyze` writes, for the agent as the run ends, into analysis/."""
-        from alda.analysis import analyze
+        """What `alda analyze` writes, for the agent as the run ends, into analysis/:
+        on the training suite, with the evaluation suites as the shifted views."""
+        from alda.analysis import analyze, has_latents
 
+        if not has_latents(self.agent):
+            if not self.quiet:
+                print(f"analysis skipped: {self.agent.name} has no encoder")
+            return []
+        train_suite = self.cfg.env.train_suite
+        shifted = {s: self.evaluator.env(s) for s in self.cfg.train.eval_suites
+                   if s != train_suite}
         out = analyze(self.agent.eval(), self.env, self.run_dir / "analysis",
                       frames=self.cfg.train.analysis_frames, seed=eval_seed(self.cfg.train.seed),
-                      quiet=self.quiet)
+                      quiet=self.quiet, shifted=shifted, step=self.state.step)
         return out["files"]
 
 
