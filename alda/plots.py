@@ -55,12 +55,13 @@ def plot_curves(run_dir: str | Path, out: str | Path | None = None, title: str =
                 ys.append(float(r[key]))
         return xs, ys
 
-    for ax, (key, label) in zip(axes[1:], [("episode_return", "training episode return"),
-                                           ("critic_loss", "critic loss"),
-                                           ("psnr", "reconstruction PSNR (dB)")]):
+    for ax, (key, label, unit) in zip(axes[1:], [
+            ("episode_return", "training episode return", "return (sampled actions)"),
+            ("critic_loss", "critic loss", "mean squared TD error"),
+            ("psnr", "reconstruction PSNR", "PSNR (dB)")]):
         x, y = series(key)
         ax.plot(x, y)
-        ax.set(title=label, xlabel="agent step")
+        ax.set(title=label, xlabel="agent step", ylabel=unit)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

@@ -150,17 +150,28 @@ def suites_of(runs: list[Run]) -> list[str]:
 
 def curve(runs: list[Run], suite: str, reps: int = 2000, seed: int = 0
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Steps every run evaluated on `suite`, the mean return over runs there, and its 95%
-    bootstrap interval (lower, upper)."""
-    common = sorted(set.intersection(*(set(r.evals.get(suite, {})) for r in runs)))
+    """Environment steps (agent step x action repeat, so runs of different action repeats
+    line up) at which every run evaluated on `suite`, the mean return over runs there,
+    and its 95% bootstrap interval (lower, upper)."""
+    by_env_step = [{step * r.action_repeat: v for step, v in r.evals.get(suite, {}).items()}
+                   for r in runs]
+    common = sorted(set.intersection(*(set(e) for e in by_env_step)))
     mean, lo, hi = [], [], []
     for step in common:
-        values = np.array([r.evals[suite][step] for r in runs])
+        values = np.array([e[step] for e in by_env_step])
         mean.append(values.mean())
         a, b = bootstrap_ci(values, np.mean, reps, seed=seed)
         lo.append(a)
         hi.append(b)
     return np.array(common), np.array(mean), np.array(lo), np.array(hi)
+
+
+def random_return(run: Run, suite: str) -> float | None:
+    """The random policy's return: it does not look at the pixels, so a run evaluates it
+    once, on its first suite, and it stands for every suite (alda/evaluate.py)."""
+    if suite in run.random:
+        return run.random[suite]
+    return next(iter(run.random.values()), None)
 
 
 def final_table(groups: dict[str, dict[str, list[Run]]], reps: int = 2000, seed: int = 0
@@ -219,10 +230,9 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
             steps, mean, lo, hi = curve(runs, suite, reps)
             if not len(steps):
                 continue
-            x = steps * runs[0].action_repeat
-            line, = ax.plot(x, mean, marker="o", ms=3, label=f"{agent} ({len(runs)} runs)")
-            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
-        randoms = [r.random[suite] for r in all_runs if suite in r.random]
+            line, = ax.plot(steps, mean, marker="o", ms=3, label=f"{agent} ({len(runs)} runs)")
+            ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
+        randoms = [v for v in (random_return(r, suite) for r in all_runs) if v is not None]
         if randoms:
             ax.axhline(float(np.mean(randoms)), color="grey", ls="--", lw=1,
                        label="random policy")
