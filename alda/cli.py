@@ -138,7 +138,9 @@ def _compare(args: argparse.Namespace) -> int:
         if not (Path(run) / "eval.csv").is_file():
             raise AldaError(f"{run} is not a run directory (no eval.csv)")
         runs[label] = run
-    check_one_task([load_run(run) for run in runs.values()])
+    # One figure compares runs of one task (runs without a config.yaml are not checked).
+    check_one_task([load_run(run) for run in runs.values()
+                    if (Path(run) / "config.yaml").is_file()])
     # The pace column compares wall-clock at a step every run reached: the last one the
     # shortest run logged.
     clocks = {label: step_clock(run) for label, run in runs.items()}

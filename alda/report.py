@@ -310,7 +310,7 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
 
 def check_one_task(runs: list[Run]) -> str:
     """The task of runs drawn in one figure; runs of several tasks are refused."""
-    tasks = sorted({r.task for r in runs})
+    tasks = sorted({r.task for r in runs}) or ["?"]
     if len(tasks) > 1:
         raise AldaError("one figure compares runs of one task; these runs are of "
                         f"{', '.join(tasks)} (alda report draws one figure per task)")
