@@ -158,13 +158,15 @@ class TrainLog:
         self.progress = Progress(steps, start)
         self.quiet = quiet
 
-    def truncate_after(self, step: int, pretrain_done: int) -> None:
+    def truncate_after(self, step: int, pretrain_done: int, evaluated: bool = False) -> None:
         """On resume: rows after the checkpoint are redone by this run (a checkpoint
-        inside the pre-training phase keeps the phase's rows up to its update)."""
+        inside the pre-training phase keeps the phase's rows up to its update). The
+        evaluation at the checkpoint's own step is kept when the checkpoint was taken
+        after it (`evaluated`: a run's last step), else it is redone."""
         self.pretrain_csv.keep(lambda r: int(float(r["step"])) < step or (
             int(float(r["step"])) == step and int(float(r["update"])) <= pretrain_done))
         self.csv.truncate_after(step)
-        self.eval_csv.truncate_after(step - 1)
+        self.eval_csv.truncate_after(step if evaluated else step - 1)
 
     def add(self, state: TrainState, metrics: dict[str, float]) -> None:
         for k, v in metrics.items():
@@ -269,7 +271,13 @@ class Trainer:
                            {"allocator": allocator_state()})  # speed only: same results
         self.log = TrainLog(self.run_dir, t.steps, self.state.step, quiet)
         if resume:
-            self.log.truncate_after(self.state.step, self.state.pretrain_done)
+            s = self.state
+            # A run extended past its end (more steps, a later time limit) evaluates on
+            # the schedule again: the last step's evaluation left next_eval past the old
+            # end (older checkpoints: past train.steps).
+            if s.next_eval > s.step:
+                s.next_eval = min(s.next_eval, self.schedule.next_eval(s.step))
+            self.log.truncate_after(s.step, s.pretrain_done, evaluated=s.next_eval > s.step)
 
     # ------------------------------------------------------------ checkpoints
     def _checkpoint_state(self) -> dict[str, Any]:
@@ -471,7 +479,7 @@ class Trainer:
                         for r in self.log.eval_csv.rows)
         if sched.evaluate and not evaluated:
             self.evaluate()
-            s.next_eval = sched.steps + 1
+            s.next_eval = sched.next_eval(s.step)  # the next one, should the run be extended
         if s.step > last_checkpoint or not self.checkpoints.paths():
             self.save_checkpoint()
         return self.finish()

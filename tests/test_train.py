@@ -266,3 +266,20 @@ def test_a_run_always_ends_with_an_evaluation_of_its_last_step(tmp_path):
     Trainer(cfg, tmp_path / "run", quiet=True).run()
     evals = rows(tmp_path / "run" / "eval.csv")
     assert sorted(int(r["step"]) for r in evals if r["policy"] == "agent") == [0, 40, 60]
+
+
+def test_an_extended_run_keeps_its_last_evaluation_and_evaluates_on_schedule(tmp_path):
+    """A finished run resumed with more steps keeps the evaluation of its old last step
+    and evaluates again on the schedule (it used to evaluate never again)."""
+    common = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
+              "train.seed_steps=20", "train.seed_updates=2", "train.batch_size=8",
+              "train.eval_episodes=1", "train.eval_suites=[train]", "train.eval_every=40",
+              "train.log_every=20", "train.threads=1", "train.analysis_frames=0",
+              "agent.hidden_dim=16", "agent.embedding_size=16"]
+    run = tmp_path / "run"
+    Trainer(make_config("cpu", common + ["train.steps=60"]), run, quiet=True).run()
+    Trainer(make_config("cpu", common + ["train.steps=100"]), run, resume=True,
+            quiet=True).run()
+    with open(run / "eval.csv") as f:
+        steps = [int(r["step"]) for r in csv.DictReader(f) if r["policy"] == "agent"]
+    assert steps == [0, 40, 60, 80, 100]
