@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from alda.agents.base import Agent
+from alda.disentanglement import METRICS
 from alda.errors import AldaError
 from alda.latent import AssociativeLatent
 
@@ -362,9 +363,6 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
 
 
 MIN_METRIC_FRAMES = 50  # below this the held-out fifth of DCI has too few samples
-
-METRICS = ("mig", "dci_disentanglement", "dci_completeness", "dci_informativeness", "sap")
-
 
 def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.ndarray,
                            names: list[str], read: str, at: str, out: Path,

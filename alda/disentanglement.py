@@ -166,6 +166,10 @@ def importance_matrix(latents: np.ndarray, sources: np.ndarray, n_estimators: in
     return importance, r2
 
 
+# The scores `Disentanglement.row` gives, in the order the CSVs write them.
+METRICS = ("mig", "dci_disentanglement", "dci_completeness", "dci_informativeness", "sap")
+
+
 @dataclass
 class Disentanglement:
     """The scores of one set of latents against one set of sources."""

@@ -27,9 +27,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from alda.disentanglement import METRICS
 from alda.errors import AldaError
-
-METRICS = ("mig", "dci_disentanglement", "dci_completeness", "dci_informativeness", "sap")
 
 
 def iqm(values: np.ndarray) -> float:
