@@ -244,6 +244,9 @@ class Trainer:
                 os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
                 torch.backends.cudnn.benchmark = False
             torch.use_deterministic_algorithms(True)
+            # oneDNN (CPU convolutions) may use atomics unless told otherwise (its
+            # "deterministic" attribute), which the flag above does not set on the CPU.
+            torch.backends.mkldnn.deterministic = True
         torch.manual_seed(t.seed)
         self.rng = np.random.default_rng(t.seed)  # random seed-phase actions
 

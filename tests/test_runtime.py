@@ -78,6 +78,8 @@ import hashlib, sys, numpy as np, torch
 from alda.runtime import tune_allocator
 if sys.argv[1] == "tune":
     assert tune_allocator()
+torch.use_deterministic_algorithms(True)
+torch.backends.mkldnn.deterministic = True
 from alda.agents import make
 from alda.replay import ReplayBuffer
 rng = np.random.default_rng(0)
@@ -97,11 +99,21 @@ print(h.hexdigest())
 """
 
 
+def _digest(mode: str) -> str:
+    return subprocess.run([sys.executable, "-c", UPDATES, mode], capture_output=True,
+                          text=True, check=True).stdout.strip()
+
+
 def test_tuned_allocator_trains_bit_identically():
     # The tuning changes where freed memory goes, never a computed value.
-    runs = [subprocess.run([sys.executable, "-c", UPDATES, mode], capture_output=True,
-                           text=True, check=True).stdout.strip() for mode in ("tune", "default")]
-    assert len(runs[0]) == 64 and runs[0] == runs[1]
+    tuned, default = _digest("tune"), _digest("default")
+    assert len(tuned) == 64
+    if tuned != default and _digest("default") != default:
+        # Then no allocator comparison can be made on this CPU: its kernels differ from
+        # run to run even in deterministic mode (seen once on a CI machine without the
+        # deterministic flags).
+        pytest.skip("the CPU kernels are not run-to-run deterministic on this machine")
+    assert tuned == default
 
 
 def test_unknown_alda_malloc_value_is_one_clear_error(monkeypatch, capsys):

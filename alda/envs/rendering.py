@@ -91,12 +91,30 @@ def configure_backend() -> str:
 
 def render_error(exc: BaseException) -> AldaError:
     """The one user-facing error for "no usable headless OpenGL"."""
+    _discard_failed_context(exc)
     backend = os.environ.get("MUJOCO_GL", "<unset>")
     return AldaError(
         f"cannot open a headless OpenGL context for MuJoCo (MUJOCO_GL={backend}): "
-        f"{type(exc).__name__}: {exc}. Install EGL (libegl1 plus a Mesa or NVIDIA driver) "
-        "and use MUJOCO_GL=egl, or install OSMesa (libosmesa6) and use MUJOCO_GL=osmesa"
+        f"{type(exc).__name__}: {str(exc).rstrip('.')}. Install EGL (libegl1 plus a Mesa "
+        "or NVIDIA driver) and use MUJOCO_GL=egl, or install OSMesa (libosmesa6) and use "
+        "MUJOCO_GL=osmesa"
     )
+
+
+def _discard_failed_context(exc: BaseException) -> None:
+    """Free the half-built GL context of a failed attempt now, quietly. Its destructor
+    calls the missing library again (PyOpenGL 4 raises NullFunctionError there), and left
+    to interpreter exit that prints a 25-line traceback after the one-line error."""
+    import gc
+    import traceback
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda _: None
+    try:
+        traceback.clear_frames(exc.__traceback__)  # the frames hold the context
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
 
 
 def import_suite():
