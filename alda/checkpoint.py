@@ -9,12 +9,14 @@ import io
 import json
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from alda.errors import AldaError
+from alda.faults import failpoint
 
 FORMAT = "alda-checkpoint-v1"
 
@@ -32,6 +34,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     with open(tmp, "wb") as f:
         f.write(data)
         f.flush()
+        failpoint("checkpoint_write")
         os.fsync(f.fileno())
     os.replace(tmp, path)
     _fsync_dir(path.parent)
@@ -80,11 +83,13 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
 
 
 class CheckpointDir:
-    """`run/checkpoints/step_000123.pt` files; keeps the newest `keep` good ones."""
+    """`run/checkpoints/step_000123.pt` files, each with its `.sha256` and (when the
+    replay is saved) its `.replay.json` manifest; keeps the newest `keep` good ones."""
 
     def __init__(self, directory: str | Path, keep: int = 2):
         self.dir = Path(directory)
         self.keep = max(1, keep)
+        self.skipped: list[str] = []  # why latest_good passed over newer checkpoints
 
     def paths(self) -> list[Path]:
         if not self.dir.is_dir():
@@ -96,16 +101,43 @@ class CheckpointDir:
         # Only once the new one is complete do older ones go.
         for old in self.paths()[: -self.keep]:
             old.unlink(missing_ok=True)
-            old.with_name(old.name + ".sha256").unlink(missing_ok=True)
+            for suffix in (".pt.sha256", ".replay.json"):
+                old.with_name(old.stem + suffix).unlink(missing_ok=True)
             shutil.rmtree(old.with_suffix(".buffer"), ignore_errors=True)
         return path
 
-    def latest_good(self, map_location: str | torch.device = "cpu"
+    def manifests(self) -> list[dict[str, Any]]:
+        """The replay manifests of the kept checkpoints (the chunks still needed)."""
+        out = []
+        for path in self.dir.glob("step_*.replay.json") if self.dir.is_dir() else []:
+            try:
+                out.append(json.loads(path.read_text()))
+            except (OSError, ValueError):
+                continue
+        return out
+
+    def remove_temporary(self) -> None:
+        """Delete what an interrupted write left: `*.tmp` files and directories."""
+        for tmp in self.dir.glob("*.tmp") if self.dir.is_dir() else []:
+            if tmp.is_dir():
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                tmp.unlink(missing_ok=True)
+
+    def latest_good(self, map_location: str | torch.device = "cpu",
+                    check: Callable[[Path, dict[str, Any]], Any] | None = None
                     ) -> tuple[Path, dict[str, Any]] | None:
-        """Newest checkpoint that verifies; damaged newer ones are reported and skipped."""
+        """Newest checkpoint that verifies (and passes `check`, which raises AldaError
+        for a checkpoint whose other files are damaged); damaged newer ones are reported,
+        listed in `skipped` and passed over."""
+        self.skipped = []
         for path in reversed(self.paths()):
             try:
-                return path, load_checkpoint(path, map_location)
+                state = load_checkpoint(path, map_location)
+                if check is not None:
+                    check(path, state)
+                return path, state
             except AldaError as exc:
-                print(f"alda: warning: skipping {exc}", flush=True)
+                self.skipped.append(f"{path.name}: {exc}")
+                print(f"alda: warning: skipping {path.name}: {exc}", flush=True)
         return None

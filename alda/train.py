@@ -15,9 +15,11 @@ train.csv, TensorBoard, the progress line), alda/rundir.py (the run directory), 
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
+import shutil
 import signal
 import time
 from dataclasses import asdict, dataclass, field
@@ -45,6 +47,7 @@ from alda.evaluate import (
 from alda.logger import CSVLog, Progress, TensorBoard, format_duration
 from alda.plots import plot_curves
 from alda.replay import ReplayBuffer
+from alda.replay_store import ReplayStore, read_manifest, write_manifest
 from alda.rundir import (
     check_disk,
     config_from_run,
@@ -144,6 +147,10 @@ class TrainState:
     # The newest frame in the replay is the current episode's reset frame (a stop inside
     # the phase at an episode start): on resume the same reset is not stored twice.
     obs_in_replay: bool = False
+    # The episode in progress: its actions so far and its return. A checkpoint taken
+    # mid-episode (a stop signal) replays them on resume (PixelDMC.restore_episode).
+    episode_actions: list[list[float]] = field(default_factory=list)
+    ep_return: float = 0.0
 
 
 class TrainLog:
@@ -259,9 +266,12 @@ class Trainer:
         self.replay = ReplayBuffer(capacity, (3, *obs_shape[1:]), self.action_dim,
                                    cfg.env.frame_stack, seed=t.seed, batch_size=t.batch_size)
         self.checkpoints = CheckpointDir(self.run_dir / "checkpoints", t.keep_checkpoints)
+        self.replay_store = ReplayStore(self.run_dir / "replay")
+        self._obs: np.ndarray | None = None  # the observation the next action answers
         self.evaluator = Evaluator(cfg.env, t.eval_suites, t.seed, t.eval_workers)
         self.schedule = Schedule.from_config(t)
         self.state = TrainState()
+        self._saved_episode: dict[str, Any] | None = None  # resuming inside an episode
         self.time_limit_reached = False
         self._stop_signal: int | None = None
         if resume:
@@ -284,27 +294,66 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
     def _checkpoint_state(self) -> dict[str, Any]:
-        return {"agent_name": self.cfg.agent_name, "config": to_dict(self.cfg),
-                "obs_shape": list(self.env.observation_space.shape),
-                "action_dim": self.action_dim, "agent": self.agent.train_state(),
-                **{k: v for k, v in asdict(self.state).items() if k != "elapsed"},
-                "elapsed": self._elapsed(), **rng.capture(self.rng)}
+        state = {"agent_name": self.cfg.agent_name, "config": to_dict(self.cfg),
+                 "obs_shape": list(self.env.observation_space.shape),
+                 "action_dim": self.action_dim, "agent": self.agent.train_state(),
+                 **{k: v for k, v in asdict(self.state).items() if k != "elapsed"},
+                 "elapsed": self._elapsed(), **rng.capture(self.rng)}
+        if self.state.episode_actions:  # mid-episode: what the resume replays and checks
+            state["episode_obs"] = torch.from_numpy(np.ascontiguousarray(self._obs))
+            state["simulator_state"] = torch.from_numpy(self.env.simulator_state())
+        return state
 
     def save_checkpoint(self) -> Path:
-        path = self.checkpoints.dir / f"step_{self.state.step:09d}.pt"
-        if self.cfg.train.save_buffer:
-            # Buffer first: a checkpoint file only exists once its buffer is complete.
-            self.replay.save_atomic(path.with_suffix(".buffer"))
+        """Checkpoint the run: the replay's new chunk and manifest first, then the
+        checkpoint file, which only exists once everything it lists is complete."""
         self._check_finite_parameters()
-        return self.checkpoints.save(self.state.step, self._checkpoint_state())
+        step = self.state.step
+        path = self.checkpoints.dir / f"step_{step:09d}.pt"
+        state = self._checkpoint_state()
+        chunks_before = list(self.replay_store.chunks)
+        try:
+            if self.cfg.train.save_buffer:
+                manifest = self.replay_store.sync(self.replay)
+                manifest_path = path.with_name(path.stem + ".replay.json")
+                self.checkpoints.dir.mkdir(parents=True, exist_ok=True)
+                state["replay_manifest"] = {"file": manifest_path.name,
+                                            "sha256": write_manifest(manifest_path, manifest)}
+            saved = self.checkpoints.save(step, state)
+        except OSError as exc:
+            if exc.errno != errno.ENOSPC:
+                raise
+            self.replay_store.chunks = chunks_before
+            raise self._disk_full(step) from None
+        self.replay_store.collect_garbage(self.checkpoints.manifests())
+        return saved
+
+    def _disk_full(self, step: int) -> AldaError:
+        """Clean up the partial checkpoint and say how much space the next one needs."""
+        self.checkpoints.remove_temporary()
+        self.replay_store.collect_garbage(self.checkpoints.manifests())
+        done = self.replay_store.chunks[-1]["end"] if self.replay_store.chunks else 0
+        new_frames = max(self.replay.total - max(done - 1, 0), 0)
+        kept = self.checkpoints.paths()
+        model = kept[-1].stat().st_size if kept else sum(
+            p.numel() * 4 * 3 for p in self.agent.parameters())
+        need = int(new_frames * self.replay.bytes_per_transition() + model)
+        free = shutil.disk_usage(self.run_dir).free
+        previous = (f"the previous checkpoint ({kept[-1].name}) is intact" if kept
+                    else "no earlier checkpoint exists")
+        return AldaError(
+            f"disk full while writing the checkpoint of step {step} in {self.run_dir}: it "
+            f"needs about {need / 1e6:.1f} MB and {free / 1e6:.1f} MB are free; {previous}. "
+            f"Free some space, then: alda train --resume {self.run_dir}")
 
     def _resume(self) -> None:
         # Read onto the CPU whatever device wrote it; the agent copies each tensor into its
         # parameter's device (alda/rng.py).
-        found = self.checkpoints.latest_good("cpu")
+        found = self.checkpoints.latest_good("cpu", check=self._replay_manifest)
         if found is None:
+            why = "; ".join(self.checkpoints.skipped) or "none was written"
             raise AldaError(f"cannot resume {self.run_dir}: no readable checkpoint in "
-                            f"{self.checkpoints.dir}")
+                            f"{self.checkpoints.dir} ({why})")
         path, saved = found
         if saved["agent_name"] != self.cfg.agent_name:
             raise AldaError(f"checkpoint {path} is for agent {saved['agent_name']!r}, "
@@ -315,15 +364,34 @@ class Trainer:
         for note in rng.restore(saved, self.rng, cuda=self.device.type == "cuda"):
             print(f"alda: note: {note}")
         buffer_dir = path.with_suffix(".buffer")
-        if buffer_dir.is_dir():
+        if "replay_manifest" in saved:
+            self.replay_store.load(self._replay_manifest(path, saved), self.replay)
+        elif buffer_dir.is_dir():  # a checkpoint from before incremental chunks
             self.replay.load(buffer_dir)
         elif self.state.step > self.cfg.train.seed_steps:
             print(f"alda: warning: {path} has no saved replay buffer; continuing with an empty "
                   "one (train.save_buffer was false), so this run is not an exact resume")
             self.state.obs_in_replay = False
+        # What a process killed mid-write left behind: temporary files, chunks no
+        # checkpoint lists.
+        self.checkpoints.remove_temporary()
+        self.replay_store.collect_garbage(self.checkpoints.manifests())
+        self._saved_episode = saved if self.state.episode_actions else None
         if not self.quiet:
+            where = (f", {len(self.state.episode_actions)} steps into the episode"
+                     if self.state.episode_actions else "")
             print(f"alda: resumed from {path} at step {self.state.step}, episode "
-                  f"{self.state.episode}")
+                  f"{self.state.episode}{where}")
+
+    def _replay_manifest(self, path: Path, saved: dict[str, Any]) -> dict[str, Any] | None:
+        """The checkpoint's replay manifest with every chunk verified (DamagedChunk
+        otherwise, which makes resume fall back to an older checkpoint)."""
+        ref = saved.get("replay_manifest")
+        if ref is None:
+            return None
+        manifest = read_manifest(path.with_name(ref["file"]), ref["sha256"])
+        self.replay_store.verify(manifest)
+        return manifest
 
     def _check_finite(self, metrics: dict[str, float]) -> None:
         for key, value in metrics.items():
@@ -408,14 +476,36 @@ class Trainer:
 
     def _start_episode(self) -> np.ndarray:
         s = self.state
+        if self._saved_episode is not None:
+            return self._continue_episode()
         obs, _ = self.env.reset(seed=episode_seed(self.cfg.train.seed, s.episode))
         self.agent.reset()
         if not s.obs_in_replay:
             self.replay.add_first(obs)
         s.obs_in_replay = False
+        s.episode_actions, s.ep_return = [], 0.0
+        return obs
+
+    def _continue_episode(self) -> np.ndarray:
+        """Resume inside the episode the checkpoint was taken in: replay its actions from
+        the episode's seeded reset and check that the simulator is where it was."""
+        saved, self._saved_episode = self._saved_episode, None
+        s = self.state
+        obs = saved["episode_obs"].numpy()
+        self.env.restore_episode(episode_seed(self.cfg.train.seed, s.episode),
+                                 np.asarray(s.episode_actions, np.float64), obs)
+        self.agent.reset()  # the agents here keep no state across an episode's steps
+        expected = saved["simulator_state"].numpy()
+        if not np.array_equal(self.env.simulator_state(), expected):
+            print("alda: warning: replaying the episode did not reproduce the simulator "
+                  "state bit for bit (another MuJoCo build?); this resume is not exact",
+                  flush=True)
         return obs
 
     def _stopped(self) -> dict[str, Any]:
+        s = self.state
+        if not s.episode_actions:  # stopped at an episode start: its reset frame is stored
+            s.obs_in_replay = self.replay.newest_is_episode_start()
         path = self.save_checkpoint()
         print(f"alda: checkpoint written to {path}; resume with:\n"
               f"  alda train --resume {self.run_dir}", flush=True)
@@ -438,8 +528,8 @@ class Trainer:
         s, sched = self.state, self.schedule
         if s.step == 0 and sched.evaluate and not self.log.eval_csv.rows:
             self.evaluate(random_policy=True)
-        obs = self._start_episode()
-        ep_return, last_checkpoint = 0.0, s.step
+        obs = self._obs = self._start_episode()
+        last_checkpoint = s.step
         while s.step < sched.steps:
             if sched.evaluate and s.step >= s.next_eval:
                 self.evaluate()
@@ -452,13 +542,16 @@ class Trainer:
             if not sched.seeding(s.step) and not sched.pretrain_now(s.step):
                 self._update()
             self.replay.add(action, reward, next_obs, terminated)
-            obs, ep_return, s.step = next_obs, ep_return + float(reward), s.step + 1
+            obs, s.step = next_obs, s.step + 1
+            self._obs = obs
+            s.ep_return += float(reward)
+            s.episode_actions.append([float(a) for a in action])
 
             episode_over = terminated or truncated
             if episode_over:
                 s.episode += 1
-                self.log.episode(s, ep_return)
-                ep_return = 0.0
+                self.log.episode(s, s.ep_return)
+                s.episode_actions, s.ep_return = [], 0.0
             if sched.log_due(s.step):
                 self.log.row(s, self._elapsed())
             # Checkpoints come after the log row and before the next reset, so a resumed
@@ -472,7 +565,7 @@ class Trainer:
                 if sched.checkpoint_due(s.step, last_checkpoint):
                     self.save_checkpoint()
                     last_checkpoint = s.step
-                obs = self._start_episode()
+                obs = self._obs = self._start_episode()
             if self._stop_signal is not None:
                 return self._stopped()
 

@@ -295,6 +295,13 @@ class PixelDMC(gym.Env):
     def step(self, action):
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (the episode has ended)")
+        reward, terminated, truncated, time_step = self._advance(action)
+        frame = self._render_frame()
+        self._frames = self._frames[1:] + [frame]
+        return self._stacked(), reward, terminated, truncated, self._info(time_step)
+
+    def _advance(self, action) -> tuple[float, bool, bool, Any]:
+        """One agent step of physics and distractions (no rendering)."""
         action = np.clip(np.asarray(action, np.float64).reshape(self._act_low.shape), -1, 1)
         dm_action = self._act_low + (action + 1.0) * 0.5 * (self._act_high - self._act_low)
         reward = 0.0
@@ -315,10 +322,45 @@ class PixelDMC(gym.Env):
         truncated = (not terminated) and (
             self._agent_steps >= self.max_agent_steps or time_step.last()
         )
-        frame = self._render_frame()
-        self._frames = self._frames[1:] + [frame]
         self._needs_reset = terminated or truncated
-        return self._stacked(), reward, terminated, truncated, self._info(time_step)
+        return reward, terminated, truncated, time_step
+
+    # -- mid-episode checkpoints ----------------------------------------------------------
+
+    def simulator_state(self) -> np.ndarray:
+        """MuJoCo's full integration state (mjSTATE_INTEGRATION: time, positions,
+        velocities, actuators, warm start, controls, applied forces, mocap): what the
+        next step's result depends on, bit for bit."""
+        import mujoco
+
+        model, data = self.physics.model.ptr, self.physics.data.ptr
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(model, spec), np.float64)
+        mujoco.mj_getState(model, data, state, spec)
+        return state
+
+    def restore_episode(self, seed: int, actions: np.ndarray, obs: np.ndarray) -> bool:
+        """Bring the environment to where an episode stood after `actions`: reset with the
+        episode's seed, replay the actions without rendering, and take the frame stack
+        `obs` (uint8, as `step` returned it) as the frames in progress. Replaying, rather
+        than setting the saved physics, also brings back what a task or a distraction
+        keeps outside the physics (its random state, a background video's frame, a
+        camera's drift). Returns False when an action ends the episode early."""
+        self._seed_all(seed)
+        self._dm_env.reset()
+        self._agent_steps = self._sim_steps = 0
+        for d in self.distractions:
+            d.reset(self.scene_rng)
+        self._needs_reset = False
+        for action in np.asarray(actions):
+            if self._needs_reset:
+                return False
+            self._advance(action)
+        k = self.frame_stack
+        self._frames = [np.ascontiguousarray(obs[3 * i:3 * i + 3].transpose(1, 2, 0))
+                        for i in range(k)]
+        self._last_frame = self._frames[-1]
+        return not self._needs_reset
 
     def render(self) -> np.ndarray | None:
         """The newest frame as HxWx3 uint8."""
