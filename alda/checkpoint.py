@@ -117,12 +117,18 @@ class CheckpointDir:
         return out
 
     def remove_temporary(self) -> None:
-        """Delete what an interrupted write left: `*.tmp` files and directories."""
-        for tmp in self.dir.glob("*.tmp") if self.dir.is_dir() else []:
+        """Delete what an interrupted write left: `*.tmp` files and directories, and a
+        replay manifest whose checkpoint file was never written."""
+        if not self.dir.is_dir():
+            return
+        for tmp in self.dir.glob("*.tmp"):
             if tmp.is_dir():
                 shutil.rmtree(tmp, ignore_errors=True)
             else:
                 tmp.unlink(missing_ok=True)
+        for manifest in self.dir.glob("step_*.replay.json"):
+            if not manifest.with_name(manifest.name.replace(".replay.json", ".pt")).exists():
+                manifest.unlink(missing_ok=True)
 
     def latest_good(self, map_location: str | torch.device = "cpu",
                     check: Callable[[Path, dict[str, Any]], Any] | None = None

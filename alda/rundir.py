@@ -73,16 +73,20 @@ def write_metadata(run_dir: Path, cfg: Config, device: torch.device,
 
 
 def check_disk(run_dir: Path, replay_bytes: int, model_bytes: int, keep_checkpoints: int,
-               save_buffer: bool) -> None:
-    """Refuse to start a run whose checkpoints would not fit on the disk."""
+               save_buffer: bool, interval_bytes: int = 0) -> None:
+    """Refuse to start a run whose checkpoints would not fit on the disk. The replay is
+    on disk once (its chunks are shared by the checkpoints, alda/replay_store.py), plus
+    what the kept checkpoints still list of positions a full buffer has overwritten: up
+    to one checkpoint interval (`interval_bytes`) each."""
     copies = keep_checkpoints + 1  # a new one is written before old ones go
-    need = copies * (model_bytes + (replay_bytes if save_buffer else 0))
+    replay = replay_bytes + keep_checkpoints * interval_bytes if save_buffer else 0
+    need = copies * model_bytes + replay
     free = shutil.disk_usage(run_dir).free
     if need > free:
         raise AldaError(
             f"not enough disk for this run in {run_dir}: planned {need / 1e9:.2f} GB "
-            f"({copies} checkpoints x (model {model_bytes / 1e9:.2f} GB + replay "
-            f"{replay_bytes / 1e9:.2f} GB)), free {free / 1e9:.2f} GB; lower "
+            f"({copies} checkpoints x model {model_bytes / 1e9:.2f} GB + replay "
+            f"{replay / 1e9:.2f} GB), free {free / 1e9:.2f} GB; lower "
             "train.buffer_capacity or keep_checkpoints, or set train.save_buffer=false")
 
 

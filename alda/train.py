@@ -278,8 +278,10 @@ class Trainer:
             self._resume()
         else:
             model_bytes = sum(p.numel() * 4 for p in self.agent.parameters()) * 3  # + Adam
+            interval = min(t.checkpoint_every + self.env.max_agent_steps, capacity)
             check_disk(self.run_dir, self.replay.planned_bytes(), model_bytes,
-                       t.keep_checkpoints, t.save_buffer)
+                       t.keep_checkpoints, t.save_buffer,
+                       int(interval * self.replay.bytes_per_transition()))
             write_metadata(self.run_dir, cfg, self.device,
                            {"allocator": allocator_state()})  # speed only: same results
         self.log = TrainLog(self.run_dir, t.steps, self.state.step, quiet)
