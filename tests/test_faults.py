@@ -197,3 +197,35 @@ def test_disk_full_during_a_checkpoint_keeps_the_previous_one(small_disk, uninte
     Trainer(make_config("cpu", RUN), run, resume=True, quiet=True).run()
     same_rows(uninterrupted / "train.csv", run / "train.csv")
     same_rows(uninterrupted / "eval.csv", run / "eval.csv")
+
+
+def test_a_checkpoint_with_the_old_full_buffer_copy_still_resumes(tmp_path, uninterrupted):
+    from alda.checkpoint import load_checkpoint, save_checkpoint
+    from alda.replay import ReplayBuffer
+    from alda.replay_store import ReplayStore, read_manifest
+
+    run = tmp_path / "run"
+    t = Trainer(make_config("cpu", RUN + ["train.steps=80"]), run, quiet=True)
+    t.run()
+    # Rewrite the step-80 checkpoint as the format before chunks wrote it: the buffer
+    # copied whole into step_N.buffer/, no manifest, no replay/ folder.
+    path = run / "checkpoints" / "step_000000080.pt"
+    state = load_checkpoint(path)
+    ref = state.pop("replay_manifest")
+    state.pop("format")
+    replay = ReplayBuffer(t.replay.capacity, t.replay.frame_shape, t.replay.action_dim,
+                          t.replay.frame_stack)
+    ReplayStore(run / "replay").load(read_manifest(path.with_name(ref["file"]),
+                                                   ref["sha256"]), replay)
+    replay.save(path.with_suffix(".buffer"))
+    save_checkpoint(path, state)
+    (run / "checkpoints" / "step_000000040.pt").unlink()
+    path.with_name(ref["file"]).unlink()
+    shutil.rmtree(run / "replay")
+    Trainer(make_config("cpu", RUN), run, resume=True, quiet=True).run()
+    same_rows(uninterrupted / "train.csv", run / "train.csv")
+    # The 80-step run ended with an evaluation of its last step, which it keeps.
+    drop = {"elapsed_s"}
+    extended = [r for r in rows(run / "eval.csv") if r["step"] != "80"]
+    assert [{k: v for k, v in r.items() if k not in drop} for r in extended] == [
+        {k: v for k, v in r.items() if k not in drop} for r in rows(uninterrupted / "eval.csv")]
