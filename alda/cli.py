@@ -161,6 +161,20 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from alda.sweep import load_sweep, run_sweep
+
+    if args.check:
+        sweep = load_sweep(args.sweep_file)
+        print(f"sweep {sweep.name}: {len(sweep.runs)} runs, each {sweep.cpus:g} CPUs and "
+              f"{sweep.gpus:g} GPUs, up to {sweep.max_retries} retries")
+        for r in sweep.runs:
+            print(f"  {r.name}: {r.preset} {' '.join(r.overrides)}")
+        return 0
+    return run_sweep(args.sweep_file, args.out, args.address, args.refresh,
+                     report=not args.no_report)
+
+
 def _report(args: argparse.Namespace) -> int:
     from alda.report import report
 
@@ -247,6 +261,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     p.set_defaults(func=_report)
+
+    p = sub.add_parser("sweep", help="a grid of runs (tasks x agents x seeds x any config "
+                       "key) on Ray, resumable; the report at the end")
+    p.add_argument("sweep_file", metavar="SWEEP.yaml", help="the sweep file (sweeps/*.yaml)")
+    p.add_argument("--out", required=True, help="the sweep's root: one run directory per "
+                   "grid point")
+    p.add_argument("--address", help="an existing Ray cluster (e.g. auto, or "
+                   "ray://HEAD:10001); default: a local Ray instance")
+    p.add_argument("--refresh", type=float, default=30.0,
+                   help="seconds between progress tables")
+    p.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    p.add_argument("--check", action="store_true",
+                   help="validate the sweep file and list its runs; start nothing")
+    p.set_defaults(func=_sweep)
 
     p = sub.add_parser("bench", help="update and environment speed benchmark")
     p.add_argument("overrides", nargs="*", help="the agent's settings, agent.KEY=VALUE "

@@ -21,6 +21,7 @@ import math
 import os
 import shutil
 import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -516,8 +517,11 @@ class Trainer:
     # -------------------------------------------------------------------- loop
     def run(self) -> dict[str, Any]:
         self.t_start = time.time()
+        # Signals reach only the main thread (elsewhere, e.g. a Ray task's thread, a stop
+        # comes as the process's end and the run resumes from its last checkpoint).
+        in_main = threading.current_thread() is threading.main_thread()
         old_handlers = {s: signal.signal(s, self._on_signal)
-                        for s in (signal.SIGTERM, signal.SIGINT)}
+                        for s in (signal.SIGTERM, signal.SIGINT)} if in_main else {}
         try:
             return self._loop()
         finally:
