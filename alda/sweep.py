@@ -42,8 +42,8 @@ import yaml
 
 from alda.errors import AldaError
 
-SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings", "resources",
-              "budget", "max_retries")
+SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings",
+              "agent_settings", "resources", "budget", "max_retries")
 RESOURCE_KEYS = ("cpus", "gpus")
 BUDGET_KEYS = ("steps", "time_limit_min")
 LEASE_TIMEOUT_S = 120.0  # a lease whose heartbeat is older than this is stale
@@ -90,6 +90,19 @@ def _as_list(value: Any, key: str) -> list[Any]:
 def _value_text(value: Any) -> str:
     return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip() \
         if isinstance(value, (list, dict)) else str(value)
+
+
+def _expand(value: Any, where: str) -> Any:
+    """$NAME and ${NAME} in a string value come from the environment (a dataset's path
+    differs from one cluster to the next); an unset one is an error."""
+    if not isinstance(value, str):
+        return value
+    expanded = os.path.expandvars(value)
+    left = re.search(r"\$\{?([A-Za-z_][A-Za-z0-9_]*)", expanded)
+    if left:
+        raise AldaError(f"{where} uses the environment variable {left.group(1)}, which is "
+                        "not set")
+    return expanded
 
 
 def _run_name(point: dict[str, Any], short: dict[str, str]) -> str:
@@ -143,10 +156,24 @@ def load_sweep(path: str | Path) -> Sweep:
     settings = data.get("settings") or {}
     if not isinstance(settings, dict):
         raise AldaError("sweep key 'settings' is a mapping of config keys to values")
-    shared = [f"{k}={_value_text(v)}" for k, v in settings.items()]
+    shared = [f"{k}={_value_text(_expand(v, f'settings.{k}'))}" for k, v in settings.items()]
     shared += [f"train.{k}={v}" for k, v in budget.items()]
+    per_agent = data.get("agent_settings") or {}
+    if not isinstance(per_agent, dict) or not all(isinstance(v, dict)
+                                                  for v in per_agent.values()):
+        raise AldaError("sweep key 'agent_settings' maps agent names to config settings")
+    for agent in per_agent:
+        if str(agent) not in [str(a) for a in axes.get("agent_name", [])]:
+            raise AldaError(f"agent_settings names {agent!r}, which is not among the sweep's "
+                            "agents")
     threads = max(1, int(cpus))
-    preset = str(data.get("preset", "cpu"))
+    preset = data.get("preset", "cpu")
+    if isinstance(preset, dict):  # each agent's own preset (its agent-specific settings)
+        agents = [str(a) for a in axes.get("agent_name", [])]
+        missing = [a for a in agents if a not in preset]
+        if not agents or missing:
+            raise AldaError("preset maps agents to presets, so every agent of the sweep "
+                            f"needs one; missing: {', '.join(missing) or 'an agents list'}")
 
     short = {k: k.rsplit(".", 1)[-1] for k in axes}
     if len(set(short.values())) < len(short):  # two keys end alike: name them in full
@@ -154,9 +181,19 @@ def load_sweep(path: str | Path) -> Sweep:
     runs = []
     for combo in itertools.product(*axes.values()) if axes else [()]:
         point = dict(zip(axes, combo))
-        overrides = shared + [f"{k}={_value_text(v)}" for k, v in point.items()] + [
+        own = per_agent.get(point.get("agent_name"), {})
+        overrides = shared + [f"{k}={_value_text(_expand(v, f'agent_settings.{k}'))}"
+                              for k, v in own.items()]
+        overrides += [f"{k}={_value_text(v)}" for k, v in point.items()] + [
             f"train.threads={threads}"]
-        runs.append(RunSpec(_run_name(point, short) or "run", preset, overrides))
+        chosen = preset[str(point["agent_name"])] if isinstance(preset, dict) else preset
+        if isinstance(chosen, dict):  # the agent's preset per task
+            task = str(point.get("env.task"))
+            if task not in chosen:
+                raise AldaError(f"preset of {point['agent_name']} names no preset for "
+                                f"task {task}; it has {', '.join(map(str, chosen))}")
+            chosen = chosen[task]
+        runs.append(RunSpec(_run_name(point, short) or "run", str(chosen), overrides))
     _validate_runs(runs)
     return Sweep(str(data.get("name", path.stem)), runs, cpus, gpus, max_retries, text)
 
