@@ -472,6 +472,13 @@ class Trainer:
             if self._stop_signal is not None and s.pretrain_done < total:
                 s.obs_in_replay = self.replay.newest_is_episode_start()
                 return False
+            every = self.agent.pretrain_checkpoint_every()
+            if every and s.pretrain_done % every == 0 and s.pretrain_done < total:
+                # A checkpoint inside the phase resumes in it (as a stop does); the flag
+                # is only the checkpoint's: this process goes on with its episode.
+                kept, s.obs_in_replay = s.obs_in_replay, self.replay.newest_is_episode_start()
+                self.save_checkpoint()
+                s.obs_in_replay = kept
         s.pending_action = None
         if total == 0:  # no phase: this step has its ordinary update
             self._update()

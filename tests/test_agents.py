@@ -15,7 +15,8 @@ from alda.train import Trainer, make_config
 
 OBS = (9, 64, 64)
 SMALL = {"hidden_dim": 32, "embedding_size": 32}
-BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae", "sac_ae", "svea")
+BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae", "sac_ae", "svea",
+            "darla")
 
 
 def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
@@ -79,6 +80,9 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
               "train.analysis_frames=0"]
     if name == "svea":  # 32px frames fit 4 of its conv layers; conv needs no image folder
         common += ["agent.num_shared_layers=4", "agent.augmentation=conv"]
+    if name == "darla":  # stage 1 of one beta-VAE update stands for the seed burst
+        common += ["agent.vae_updates=1", "agent.vae_batch_size=4", "agent.latent_dim=4",
+                   "agent.vae_hidden=16"]
     run = tmp_path / name
     Trainer(make_config("cpu", common + ["train.steps=21"]), run, quiet=True).run()
     cfg = make_config("cpu", common + ["train.steps=22"])

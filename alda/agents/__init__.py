@@ -19,6 +19,7 @@ from alda.agents.alda_cg import ALDACriticGradients
 from alda.agents.alda_framestack import ALDAFramestack
 from alda.agents.base import Agent
 from alda.agents.bioae import SACBioAE
+from alda.agents.darla import DARLA
 from alda.agents.pixel_sac import PixelSAC
 from alda.agents.qlae import SACQLAE
 from alda.agents.sac import SAC, SACConfig
@@ -40,7 +41,7 @@ def register(cls: type[Agent]) -> type[Agent]:
 
 
 for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SACBioAE,
-             SACAE, SVEA):
+             SACAE, SVEA, DARLA):
     register(_cls)
 
 

@@ -62,6 +62,11 @@ class Agent(nn.Module, abc.ABC):
         Default: the seed-update burst, `train.seed_updates` ordinary updates."""
         return seed_updates
 
+    def pretrain_checkpoint_every(self) -> int:
+        """Updates of the pre-training phase between checkpoints (0: the phase is only
+        checkpointed when the run is stopped). A long phase (DARLA's stage 1) sets it."""
+        return 0
+
     def pretrain_update(self, replay: ReplayBuffer, step: int, index: int) -> dict[str, float]:
         """Update `index` of the pre-training phase (the loop logs, checkpoints and resumes
         the phase by index). Default: an ordinary update at the seed phase's last step."""

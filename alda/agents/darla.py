@@ -1,0 +1,207 @@
+"""DARLA (Higgins et al. 2017, "DARLA: Improving Zero-Shot Transfer in Reinforcement
+Learning"), the paper's two-stage disentanglement baseline, on the shared SAC core.
+
+Stage 1: the run's seed phase collects frames with random actions, and the pre-training
+phase trains a beta-VAE on single frames sampled from them: reconstruction plus beta times
+the KL divergence of the posterior N(mu, sigma) from N(0, I). Stage 2: SAC on the frozen
+encoder's posterior means, one per frame of the stack, concatenated; no loss reaches the
+encoder again. Both stages are phases of one run directory: the frames are the replay
+buffer and the beta-VAE is part of the agent, so both are in every checkpoint, and the
+phase checkpoints itself every `vae_checkpoint_every` updates (a run killed in stage 1
+resumes there).
+
+What differs from the original, and why: DARLA reconstructs in the feature space of a
+denoising autoencoder trained first (a third network and a third training stage) to
+blur away pixel detail; here the beta-VAE reconstructs pixels with a Bernoulli likelihood,
+as the beta-VAE paper does on images of this size. DMControl frames are clean renders of
+a few bodies on a plain floor, the case where pixel reconstruction already carries the
+factors. The encoder is the beta-VAE paper's image network (four 4x4 stride-2
+convolutions of 32 and 64 filters, a 256 unit layer) at 64x64.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from alda.agents.base import fused_optimizer
+from alda.agents.sac import SAC, SACConfig
+from alda.config import option
+from alda.errors import AldaError
+from alda.replay import Batch, ReplayBuffer
+
+
+class FrameDecoder(nn.Module):
+    """A latent -> a frame's Bernoulli logits (3, 64, 64): the encoder mirrored."""
+
+    def __init__(self, side: int, latent_dim: int, hidden: int):
+        super().__init__()
+        self.side = side
+        self.fc = nn.Sequential(nn.Linear(latent_dim, hidden), nn.ReLU(),
+                                nn.Linear(hidden, 64 * side ** 2), nn.ReLU())
+        self.convs = nn.Sequential(
+            nn.ConvTranspose2d(64, 64, 4, 2, 1), nn.ReLU(),
+            nn.ConvTranspose2d(64, 32, 4, 2, 1), nn.ReLU(),
+            nn.ConvTranspose2d(32, 32, 4, 2, 1), nn.ReLU(),
+            nn.ConvTranspose2d(32, 3, 4, 2, 1))
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.convs(self.fc(z).view(-1, 64, self.side, self.side))
+
+
+class BetaVAE(nn.Module):
+    """A frame (3, H, W) in [0, 1] -> posterior mean and log-variance (latent_dim each);
+    `decoder`: a latent -> the frame's Bernoulli logits."""
+
+    def __init__(self, image_size: int = 64, latent_dim: int = 32, hidden: int = 256):
+        super().__init__()
+        if image_size % 16:
+            raise AldaError(f"DARLA's beta-VAE needs frames whose side is a multiple of 16 "
+                            f"(four stride-2 convolutions): env.image_size={image_size}")
+        side = image_size // 16
+        self.latent_dim = latent_dim
+        self.encoder = nn.Sequential(
+            nn.Conv2d(3, 32, 4, 2, 1), nn.ReLU(), nn.Conv2d(32, 32, 4, 2, 1), nn.ReLU(),
+            nn.Conv2d(32, 64, 4, 2, 1), nn.ReLU(), nn.Conv2d(64, 64, 4, 2, 1), nn.ReLU(),
+            nn.Flatten(), nn.Linear(64 * side ** 2, hidden), nn.ReLU(),
+            nn.Linear(hidden, 2 * latent_dim))
+        self.decoder = FrameDecoder(side, latent_dim, hidden)
+
+    def posterior(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, logvar = self.encoder(x).chunk(2, dim=-1)
+        return mu, logvar
+
+
+def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu, exp(logvar)) || N(0, I)) per sample, summed over latents."""
+    return 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)
+
+
+def beta_vae_loss(frames: torch.Tensor, logits: torch.Tensor, mu: torch.Tensor,
+                  logvar: torch.Tensor, beta: float) -> tuple[torch.Tensor, dict]:
+    """Negative ELBO with the KL weighted by beta, per frame (mean over the batch):
+    Bernoulli reconstruction summed over pixels + beta * KL."""
+    reconstruction = F.binary_cross_entropy_with_logits(logits, frames, reduction="none")
+    reconstruction = reconstruction.flatten(1).sum(-1).mean()
+    kl = kl_to_standard_normal(mu, logvar).mean()
+    loss = reconstruction + beta * kl
+    return loss, {"vae_loss": loss, "reconstruction": reconstruction, "kl": kl}
+
+
+@dataclass
+class DARLAConfig(SACConfig):
+    latent_dim: int = option(32, "beta-VAE latents per frame")
+    beta: float = option(4.0, "weight of the KL term (beta > 1 presses for disentangling)")
+    vae_hidden: int = option(256, "width of the beta-VAE's fully connected layer")
+    vae_lr: float = option(1e-4, "Adam learning rate of the beta-VAE")
+    vae_batch_size: int = option(64, "frames per beta-VAE update")
+    vae_updates: int = option(50_000, "beta-VAE updates of stage 1")
+    vae_checkpoint_every: int = option(5_000, "stage-1 updates between checkpoints (0: "
+                                       "only when stopped)")
+    vae_from: str | None = option(None, "a DARLA checkpoint whose beta-VAE to use: stage 1 "
+                                  "is then skipped (vae_updates must be 0)")
+
+    def validate(self) -> None:
+        super().validate()
+        if min(self.latent_dim, self.vae_hidden, self.vae_batch_size) < 1:
+            raise ValueError("agent.latent_dim, vae_hidden and vae_batch_size must be >= 1")
+        if self.beta < 0 or self.vae_updates < 0 or self.vae_checkpoint_every < 0:
+            raise ValueError("agent.beta, vae_updates and vae_checkpoint_every must be >= 0")
+        if self.vae_updates == 0 and not self.vae_from:
+            raise ValueError("DARLA's stage 2 needs a stage-1 beta-VAE: give "
+                             "agent.vae_updates > 0, or agent.vae_from=CHECKPOINT of a "
+                             "DARLA run whose stage 1 is done")
+        if self.vae_from and self.vae_updates:
+            raise ValueError("agent.vae_from takes stage 1 from another run: set "
+                             "agent.vae_updates=0 with it")
+        if self.vae_from and not Path(self.vae_from).is_file():
+            raise ValueError(f"agent.vae_from: no such checkpoint: {self.vae_from}")
+
+
+class DARLA(SAC):
+    name = "darla"
+    config_class = DARLAConfig
+    config: DARLAConfig
+
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
+                 config: DARLAConfig | None = None):
+        config = config or DARLAConfig()
+        super().__init__(obs_shape, action_dim, config)
+        c = config
+        self.frames = obs_shape[0] // 3
+        self.vae = BetaVAE(obs_shape[-1], c.latent_dim, c.vae_hidden)
+        self.decoder = self.vae.decoder  # what `alda analyze` decodes latents with
+        if c.vae_from:
+            self.vae.load_state_dict(stage_one_model(c.vae_from))
+        # Stage 2 trains nothing of the beta-VAE: the critic's optimiser gets none of it.
+        self.build_sac(init=(), critic_trains=(), feature_dim=self.frames * c.latent_dim)
+        self.vae_optimizer = fused_optimizer(torch.optim.Adam, self.vae.parameters(),
+                                             lr=c.vae_lr)
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {**self.sac_optimizers(), "vae": self.vae_optimizer}
+
+    # ---------------------------------------------------------------- stage 1
+    def pretrain_length(self, seed_updates: int) -> int:
+        return self.config.vae_updates
+
+    def pretrain_checkpoint_every(self) -> int:
+        return self.config.vae_checkpoint_every
+
+    def vae_update(self, frames: torch.Tensor) -> dict[str, float]:
+        """One beta-VAE step on uint8 frames (B, 3, H, W)."""
+        x = frames.to(self.device).float() / 255.0
+        mu, logvar = self.vae.posterior(x)
+        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()  # reparameterised sample
+        loss, metrics = beta_vae_loss(x, self.vae.decoder(z), mu, logvar, self.config.beta)
+        self.vae_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.vae_optimizer.step()
+        return {k: float(v.detach()) for k, v in metrics.items()}
+
+    def pretrain_update(self, replay: ReplayBuffer, step: int, index: int) -> dict[str, float]:
+        """Stage 1: the replay holds only random-action frames here (the seed phase's);
+        each update takes the newest frame of `vae_batch_size` sampled stacks."""
+        batch = replay.sample(self.config.vae_batch_size)
+        return self.vae_update(batch.obs[:, -3:])
+
+    # ---------------------------------------------------------------- stage 2
+    @torch.no_grad()
+    def encode_stack(self, obs: torch.Tensor, target: bool = False,
+                     compiled: bool = True) -> torch.Tensor:
+        """uint8 stacks (B, 3k, H, W) -> posterior means (B, k, latent_dim), oldest first."""
+        b = obs.shape[0]
+        frames = obs.float().div(255.0).reshape(b * self.frames, 3, *obs.shape[-2:])
+        return self.vae.posterior(frames)[0].view(b, self.frames, -1)
+
+    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encode_stack(obs).flatten(1)
+
+    def embed(self, batch: Batch, role: str) -> torch.Tensor:
+        return self.embed_observation(batch.next_obs if role in ("next", "target")
+                                      else batch.obs)
+
+
+def stage_one_model(path: str) -> dict[str, torch.Tensor]:
+    """The beta-VAE weights of a DARLA checkpoint (stage 1 done), for `vae_from`."""
+    from alda.checkpoint import load_checkpoint
+
+    state = load_checkpoint(path)
+    if state.get("agent_name") != "darla":
+        raise AldaError(f"agent.vae_from={path} is a checkpoint of "
+                        f"{state.get('agent_name')!r}, not of a DARLA run")
+    if state.get("pretrain_done", 0) < state["config"]["agent"].get("vae_updates", 0) or \
+            state.get("step", 0) < state["config"]["train"]["seed_steps"]:
+        raise AldaError(f"agent.vae_from={path} was written before its stage 1 ended "
+                        f"({state.get('pretrain_done', 0)} of "
+                        f"{state['config']['agent'].get('vae_updates')} beta-VAE updates)")
+    prefix = "vae."
+    return {k[len(prefix):]: v for k, v in state["agent"]["networks"].items()
+            if k.startswith(prefix)}
+
+
+__all__ = ["BetaVAE", "DARLA", "DARLAConfig", "beta_vae_loss", "kl_to_standard_normal"]
