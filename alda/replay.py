@@ -51,6 +51,32 @@ class Batch:
                        ("obs", "next_frame", "action", "reward", "not_done")))
 
 
+@dataclass
+class SequenceBatch:
+    """Contiguous stretches of the stream for sequence models (a recurrent filter).
+
+    frames: (B, L, 3, H, W) uint8, one frame per step (the filter is the memory).
+    action: (B, L, A) float32, the action taken at each frame; reward: (B, L) float32, the
+        reward that followed it; not_done: (B, L) float32 as in `Batch`.
+    is_first: (B, L) bool, the frame is an episode's reset frame: a stretch may run on
+        into the next episode, and the model must reset its state there.
+    has_next: (B, L) bool, the frame has a transition (false at an episode's last frame
+        and at the buffer's newest one): the action and reward there mean nothing.
+    """
+
+    frames: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+    not_done: torch.Tensor
+    is_first: torch.Tensor
+    has_next: torch.Tensor
+
+    def to(self, device: torch.device | str) -> SequenceBatch:
+        return SequenceBatch(*(getattr(self, f).to(device, non_blocking=True) for f in
+                               ("frames", "action", "reward", "not_done", "is_first",
+                                "has_next")))
+
+
 class ReplayBuffer:
     def __init__(self, capacity: int, frame_shape: tuple[int, int, int], action_dim: int,
                  frame_stack: int = 3, seed: int = 0, batch_size: int = 128):
@@ -142,6 +168,26 @@ class ReplayBuffer:
             action=torch.from_numpy(self.actions[slot]),
             reward=torch.from_numpy(self.rewards[slot][:, None]),
             not_done=torch.from_numpy(self.not_done[slot][:, None]),
+        )
+
+    def sample_sequences(self, batch_size: int, length: int) -> SequenceBatch:
+        """`batch_size` stretches of `length` consecutive stored frames, drawn uniformly
+        among those wholly in the buffer (see `SequenceBatch`)."""
+        n = min(self.total, self.capacity)
+        if length < 1 or length > n:
+            raise ValueError(f"sequence length {length} must be between 1 and the {n} "
+                             "frames in the buffer")
+        oldest = self.total - n
+        start = self.rng.integers(oldest, self.total - length + 1, size=batch_size)
+        pos = start[:, None] + np.arange(length)[None, :]
+        slot = pos % self.capacity
+        return SequenceBatch(
+            frames=torch.from_numpy(self.frames[slot]),
+            action=torch.from_numpy(self.actions[slot]),
+            reward=torch.from_numpy(self.rewards[slot]),
+            not_done=torch.from_numpy(self.not_done[slot]),
+            is_first=torch.from_numpy(self.episode_step[slot] == 0),
+            has_next=torch.from_numpy(self.has_next[slot] & (pos + 1 < self.total)),
         )
 
     # ---------------------------------------------------------------- size, I/O

@@ -99,3 +99,33 @@ def test_save_and_load_roundtrip(tmp_path):
 def test_add_before_first_is_an_error():
     with pytest.raises(RuntimeError):
         ReplayBuffer(10, (3, 4, 4), 1).add(np.zeros(1), 0.0, frame(0), False)
+
+
+def test_sequences_are_contiguous_and_flag_every_episode_start():
+    # Episodes of 5 transitions (6 frames); each frame's pixels hold its stream position.
+    buf = ReplayBuffer(40, (3, 2, 2), 1, 3, seed=0)
+    pos, starts, ends = 0, set(), set()
+    for _ in range(12):  # 72 frames through 40 slots: wraps around
+        starts.add(pos)
+        buf.add_first(np.full((9, 2, 2), pos % 256, np.uint8))
+        pos += 1
+        for t in range(5):
+            buf.add(np.array([pos], np.float32), float(pos), np.full((9, 2, 2), pos % 256,
+                                                                     np.uint8), t == 4)
+            pos += 1
+        ends.add(pos - 1)
+    seq = buf.sample_sequences(64, 9)
+    p = seq.frames[:, :, 0, 0, 0].numpy().astype(int)
+    oldest = buf.total - buf.capacity
+    assert (np.diff(p, axis=1) == 1).all() and p.min() >= oldest % 256
+    # Reset flags exactly at reset frames, no transition at an episode's last frame: a
+    # stretch runs into the next episode only through a flagged reset.
+    assert np.array_equal(seq.is_first.numpy(), np.isin(p, list(starts)))
+    assert np.array_equal(~seq.has_next.numpy(), np.isin(p, list(ends)))
+    has = seq.has_next.numpy()
+    terminal = np.isin(p, [e - 1 for e in ends])  # each episode ended by termination
+    assert np.array_equal((seq.not_done.numpy() == 0)[has], terminal[has])
+    # Action and reward at a frame are the ones that followed it.
+    assert np.array_equal(seq.reward.numpy()[has], p[has] + 1)
+    with pytest.raises(ValueError, match="sequence length 41"):
+        buf.sample_sequences(2, 41)
