@@ -47,12 +47,26 @@ class OneBatch:
     def sample(self, batch_size: int | None = None) -> Any:
         return self.batch
 
+    def sample_sequences(self, batch_size: int, length: int) -> Any:
+        return self.batch  # a SequenceBatch drawn in advance, for sequence agents
+
+
+def sequence_shape(agent_name: str) -> tuple[int, int] | None:
+    """(sequences, length) per update of an agent that samples sequences, else None."""
+    cfg = agent_class(agent_name).config_class()
+    if not hasattr(cfg, "sequence_length"):
+        return None
+    return int(cfg.batch_size), int(cfg.sequence_length)
+
 
 def variants_for(agent_name: str) -> dict[str, dict[str, Any]]:
     """The speed settings an agent's config offers: fp32 always; bf16 where it has
     `precision`; the straightforward separate passes where it has `reuse_encoder_pass`."""
     fields = {f.name for f in dataclasses.fields(agent_class(agent_name).config_class)}
-    out: dict[str, dict[str, Any]] = {"fp32": {}}
+    # An agent that updates in bursts (RePo: train_steps every train_every steps) is timed
+    # per single update.
+    burst = {"train_every": 1, "train_steps": 1} if "train_every" in fields else {}
+    out: dict[str, dict[str, Any]] = {"fp32": burst}
     if "precision" in fields:
         out["bf16"] = {"precision": "bf16"}
     if "reuse_encoder_pass" in fields:
@@ -138,7 +152,9 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
     have tuned its own, see alda/runtime.py), interleaved the same way."""
     import multiprocessing as mp
 
-    batches = [buf.sample(batch_size) for _ in range(4)]
+    shape = sequence_shape(agent_name)
+    batches = [buf.sample(batch_size) if shape is None else buf.sample_sequences(*shape)
+               for _ in range(4)]
     agents, flops = {}, {}
     for name, cfg in variants.items():
         agents[name], flops[name] = _prepare(cfg, batches, action_dim, device, agent_name)
@@ -372,6 +388,7 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     results["env"] = env_speed(task, suites, 50 if quick else env_steps, device, agent_name,
                                agent_config)
     results["config"] = {"agent": agent_name, "batch_size": batch_size,
+                         "sequences": sequence_shape(agent_name),
                          "action_dim": action_dim, "repeats": repeats, "task": task}
     results["machine"] = {"cpu": cpu_model(), "cores": os.cpu_count(),
                           "torch_threads": torch.get_num_threads(), "device": str(device),
@@ -384,8 +401,10 @@ def format_table(r: dict[str, Any]) -> str:
     m = r["machine"]
     lines = [format_tuning(t) + "\n" for t in r.get("layer_tuning", {}).values()]
     lines += [f"alda bench on {m['gpu'] or m['cpu']} ({m['cores']} cores, torch {m['torch']})",
-             f"{r['config'].get('agent', 'alda')} update, batch {r['config']['batch_size']}, "
-             f"|A|={r['config']['action_dim']}:",
+             f"{r['config'].get('agent', 'alda')} update, "
+             + (f"{r['config']['sequences'][0]} sequences of {r['config']['sequences'][1]}"
+                if r["config"].get("sequences") else f"batch {r['config']['batch_size']}")
+             + f", |A|={r['config']['action_dim']}:",
              "| variant | ms/update | updates/s | GFLOP/update | GFLOP/s | page faults/update |",
              "|---|---|---|---|---|---|"]
     for k, ms in r["update_ms"].items():

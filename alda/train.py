@@ -262,6 +262,7 @@ class Trainer:
         obs_shape = self.env.observation_space.shape
         self.action_dim = int(self.env.action_space.shape[0])
         self.agent = make(cfg.agent_name, obs_shape, self.action_dim, cfg.agent)
+        self.agent.check_episode_length(self.env.max_agent_steps)
         self.agent.to(self.device)
         capacity = min(t.buffer_capacity, t.steps + t.steps // 10 + 10)
         self.replay = ReplayBuffer(capacity, (3, *obs_shape[1:]), self.action_dim,
@@ -305,6 +306,7 @@ class Trainer:
         if self.state.episode_actions:  # mid-episode: what the resume replays and checks
             state["episode_obs"] = torch.from_numpy(np.ascontiguousarray(self._obs))
             state["simulator_state"] = torch.from_numpy(self.env.simulator_state())
+            state["agent_episode"] = self.agent.episode_state()
         return state
 
     def save_checkpoint(self) -> Path:
@@ -430,8 +432,12 @@ class Trainer:
             results = self.evaluator.random_baseline(t.eval_episodes)
         else:
             video_dir = self.run_dir / "videos" if t.eval_video else None
+            # An evaluation inside a training episode resets the agent for its own
+            # episodes; the training episode then goes on with its own belief.
+            kept = self.agent.episode_state()
             results = self.evaluator.evaluate(self.agent, t.eval_episodes, video_dir,
                                               tag=f"step{self.state.step:09d}_")
+            self.agent.load_episode_state(kept)
         self.log.eval_rows(self.state, results, "random" if random_policy else "agent",
                            self._elapsed())
         return results
@@ -504,7 +510,8 @@ class Trainer:
         obs = saved["episode_obs"].numpy()
         self.env.restore_episode(episode_seed(self.cfg.train.seed, s.episode),
                                  np.asarray(s.episode_actions, np.float64), obs)
-        self.agent.reset()  # the agents here keep no state across an episode's steps
+        self.agent.reset()
+        self.agent.load_episode_state(saved.get("agent_episode", {}))  # a filter's belief
         expected = saved["simulator_state"].numpy()
         if not np.array_equal(self.env.simulator_state(), expected):
             print("alda: warning: replaying the episode did not reproduce the simulator "

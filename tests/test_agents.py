@@ -16,7 +16,7 @@ from alda.train import Trainer, make_config
 OBS = (9, 64, 64)
 SMALL = {"hidden_dim": 32, "embedding_size": 32}
 BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae", "sac_ae", "svea",
-            "darla")
+            "darla", "repo")
 
 
 def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
@@ -80,6 +80,12 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
               "train.analysis_frames=0"]
     if name == "svea":  # 32px frames fit 4 of its conv layers; conv needs no image folder
         common += ["agent.num_shared_layers=4", "agent.augmentation=conv"]
+    if name == "repo":  # 64px (its unpadded encoder), short sequences, one update a step
+        common = [o for o in common if not o.startswith(("agent.hidden_dim",
+                                                         "agent.embedding_size"))]
+        common += ["env.image_size=64", "agent.belief_size=16", "agent.state_size=4",
+                   "agent.hidden_size=16", "agent.batch_size=2", "agent.sequence_length=4",
+                   "agent.horizon=3", "agent.train_every=1", "agent.train_steps=1"]
     if name == "darla":  # stage 1 of one beta-VAE update stands for the seed burst
         common += ["agent.vae_updates=1", "agent.vae_batch_size=4", "agent.latent_dim=4",
                    "agent.vae_hidden=16"]
@@ -90,7 +96,10 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     ckpt = sorted((run / "checkpoints").glob("step_*.pt"))[-1]
     state = torch.load(ckpt, weights_only=True)
     assert state["agent_name"] == name and state["step"] == 22 and state["updates"] == 2
-    # Every agent has an encoder, so alda analyze scores its latents against the state.
+    # Every agent with an encoder of frames: alda analyze scores its latents against the
+    # state (RePo's latent is its filter's belief over an episode: not a frame encoder).
+    if name == "repo":
+        return
     loaded = load_agent(ckpt)
     env = make_env("cartpole-balance", image_size=32, action_repeat=25)
     summary = analyze(loaded.agent.eval(), env, tmp_path / "analysis", frames=50, quiet=True)

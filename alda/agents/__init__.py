@@ -22,6 +22,7 @@ from alda.agents.bioae import SACBioAE
 from alda.agents.darla import DARLA
 from alda.agents.pixel_sac import PixelSAC
 from alda.agents.qlae import SACQLAE
+from alda.agents.repo import RePo
 from alda.agents.sac import SAC, SACConfig
 from alda.agents.sac_ae import SACAE
 from alda.agents.sac_alda import SACALDA, ALDAConfig
@@ -41,7 +42,7 @@ def register(cls: type[Agent]) -> type[Agent]:
 
 
 for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SACBioAE,
-             SACAE, SVEA, DARLA):
+             SACAE, SVEA, DARLA, RePo):
     register(_cls)
 
 

@@ -52,6 +52,19 @@ class Agent(nn.Module, abc.ABC):
         """Called at every episode start, in training and evaluation: agents that keep
         state while acting (a recurrent filter, say) clear it here."""
 
+    def check_episode_length(self, agent_steps: int) -> None:
+        """Raise AldaError when the agent's settings do not fit episodes of this many agent
+        steps (a sequence longer than an episode, say). Default: anything fits."""
+
+    def episode_state(self) -> dict[str, torch.Tensor]:
+        """What `act` keeps across an episode's steps (a filter's belief), for a
+        checkpoint taken mid-episode and around an evaluation inside a training episode.
+        Default: nothing."""
+        return {}
+
+    def load_episode_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore what `episode_state` returned."""
+
     @abc.abstractmethod
     def update(self, replay: ReplayBuffer, step: int) -> dict[str, float]:
         """One gradient update at agent step `step`, on data the agent samples from
