@@ -1,8 +1,8 @@
 # The paper's main experiment (its main figure and the ALDA-QLAE ablation, 5 seeds
-# each): ALDA, QLAE and the baselines DARLA, SAC+AE and SVEA on the 4 tasks = 100 runs at
-# the paper's scale, trained on `train`, evaluated zero-shot on color_hard and
-# distracting_cs. RePo, the sixth agent, is not an agent here yet. For a GPU cluster;
-# README.md, "Sweeps on a Ray cluster", gives the budget.
+# each): ALDA, QLAE and the baselines DARLA, SAC+AE, RePo and SVEA on the 4 tasks = 120
+# runs at the paper's scale, trained on `train`, evaluated zero-shot on color_hard and
+# distracting_cs. For a GPU cluster; README.md, "Sweeps on a Ray cluster", gives the
+# budget.
 #   PLACES365_DIR=/data/places365 alda sweep sweeps/main.yaml --out runs/main --address auto
 name: main
 preset:  # each agent's paper-scale preset (its own hyperparameters, with their sources)
@@ -13,10 +13,11 @@ preset:  # each agent's paper-scale preset (its own hyperparameters, with their 
     ball_in_cup-catch: ball_in_cup_catch
   qlae: qlae_walker_walk
   darla: darla_walker_walk
+  repo: repo_walker_walk
   sac_ae: sac_ae_walker_walk
   svea: svea_walker_walk
 tasks: [walker-walk, cartpole-balance, finger-spin, ball_in_cup-catch]  # the paper's four
-agents: [alda, qlae, darla, sac_ae, svea]
+agents: [alda, qlae, darla, sac_ae, repo, svea]
 seeds: [1, 2, 3, 4, 5]  # "Average of 5 seeds"
 agent_settings:
   svea:

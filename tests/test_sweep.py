@@ -175,7 +175,7 @@ def test_main_sweep_is_the_papers_grid_with_each_agents_preset(tmp_path, monkeyp
 
     Image.new("RGB", (16, 16)).save(tmp_path / "place.jpg")
     runs = {r.name: r for r in load_sweep(SMOKE.parent / "main.yaml").runs}
-    assert len(runs) == 4 * 5 * 5
+    assert len(runs) == 4 * 6 * 5
     assert runs["finger-spin__alda__seed3"].preset == "finger_spin"
     assert runs["finger-spin__darla__seed3"].preset == "darla_walker_walk"
     assert f"agent.overlay_images={tmp_path}" in runs["walker-walk__svea__seed1"].overrides
