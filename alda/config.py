@@ -208,8 +208,27 @@ def preset_names() -> list[str]:
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".yaml"))
 
 
-def load_preset(name_or_path: str) -> dict[str, Any]:
-    """A built-in preset by name (e.g. `walker_walk`, `cpu`) or a YAML file path."""
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) \
+            else v
+    return out
+
+
+def load_preset(name_or_path: str, _seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A built-in preset by name (e.g. `walker_walk`, `cpu`) or a YAML file path. A preset
+    may start from another one (`base: NAME`) and set only what differs."""
+    data = _load_preset_file(name_or_path)
+    if "base" in data:
+        base = str(data.pop("base"))
+        if base in _seen or base == name_or_path:
+            raise AldaError(f"config {name_or_path}: 'base' chain loops back to {base}")
+        data = _merged(load_preset(base, (*_seen, name_or_path)), data)
+    return data
+
+
+def _load_preset_file(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") or path.exists():
         if not path.is_file():

@@ -369,16 +369,21 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
                 contextlib.redirect_stderr(out):
             print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {state} run on "
                   f"{socket.gethostname()} pid {os.getpid()}", flush=True)
-            if state == "resumable":
-                trainer = Trainer(resume_config(run), run, resume=True)
-            else:
-                if state == "aborted":  # killed before its first checkpoint: kept aside
-                    aside = root_dir / ".aborted" / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-                    aside.parent.mkdir(parents=True, exist_ok=True)
-                    shutil.move(str(run), str(aside))
-                    print(f"moved the unfinished attempt without a checkpoint to {aside}")
-                trainer = Trainer(make_config(spec["preset"], spec["overrides"]), run)
-            result = trainer.run()
+            try:
+                if state == "resumable":
+                    trainer = Trainer(resume_config(run), run, resume=True)
+                else:
+                    if state == "aborted":  # killed before its first checkpoint: kept aside
+                        aside = root_dir / ".aborted" / (
+                            f"{name}-{time.strftime('%Y%m%d-%H%M%S')}")
+                        aside.parent.mkdir(parents=True, exist_ok=True)
+                        shutil.move(str(run), str(aside))
+                        print(f"moved the unfinished attempt without a checkpoint to {aside}")
+                    trainer = Trainer(make_config(spec["preset"], spec["overrides"]), run)
+                result = trainer.run()
+            except Exception as exc:  # into the run's log, for the driver's report
+                print(f"alda: error: {type(exc).__name__}: {exc}", flush=True)
+                raise
         return {"status": "stopped" if result.get("stopped") else "done"}
     finally:
         lease.release()

@@ -12,8 +12,16 @@ preset:  # each agent's paper-scale preset (its own hyperparameters, with their 
     finger-spin: finger_spin
     ball_in_cup-catch: ball_in_cup_catch
   qlae: qlae_walker_walk
-  darla: darla_walker_walk
-  repo: repo_walker_walk
+  darla:
+    walker-walk: darla_walker_walk
+    cartpole-balance: darla_cartpole_balance
+    finger-spin: darla_finger_spin
+    ball_in_cup-catch: darla_ball_in_cup_catch
+  repo:
+    walker-walk: repo_walker_walk
+    cartpole-balance: repo_cartpole_balance
+    finger-spin: repo_finger_spin
+    ball_in_cup-catch: repo_ball_in_cup_catch
   sac_ae: sac_ae_walker_walk
   svea: svea_walker_walk
 tasks: [walker-walk, cartpole-balance, finger-spin, ball_in_cup-catch]  # the paper's four

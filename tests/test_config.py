@@ -84,3 +84,19 @@ def test_a_removed_setting_loads_at_its_old_harmless_value_and_refuses_any_other
     assert cfg.beta == 10.0 and not hasattr(cfg, "channels_last")
     with pytest.raises(AldaError, match="agent.channels_last=True is no longer supported"):
         build_dataclass(ALDAConfig, {"channels_last": True}, prefix="agent")
+
+
+def test_a_preset_may_start_from_another_and_set_only_what_differs(tmp_path):
+    from alda.config import load_preset
+    from alda.errors import AldaError
+
+    walker, finger = load_preset("repo_walker_walk"), load_preset("repo_finger_spin")
+    assert finger["env"]["task"] == "finger-spin" and "base" not in finger
+    assert {**finger, "env": {**finger["env"], "task": "walker-walk"}} == walker
+    for agent in ("darla", "repo"):  # the paper's four tasks for the two new baselines
+        for task in ("walker_walk", "cartpole_balance", "finger_spin", "ball_in_cup_catch"):
+            assert make_config(f"{agent}_{task}").agent_name == agent
+    loop = tmp_path / "loop.yaml"
+    loop.write_text(f"base: {loop}\n")
+    with pytest.raises(AldaError, match="'base' chain loops back"):
+        load_preset(str(loop))

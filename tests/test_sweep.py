@@ -177,7 +177,7 @@ def test_main_sweep_is_the_papers_grid_with_each_agents_preset(tmp_path, monkeyp
     runs = {r.name: r for r in load_sweep(SMOKE.parent / "main.yaml").runs}
     assert len(runs) == 4 * 6 * 5
     assert runs["finger-spin__alda__seed3"].preset == "finger_spin"
-    assert runs["finger-spin__darla__seed3"].preset == "darla_walker_walk"
+    assert runs["finger-spin__darla__seed3"].preset == "darla_finger_spin"
     assert f"agent.overlay_images={tmp_path}" in runs["walker-walk__svea__seed1"].overrides
 
 
@@ -191,3 +191,23 @@ def test_main_sweep_is_the_papers_grid_with_each_agents_preset(tmp_path, monkeyp
 def test_presets_and_settings_per_agent_are_checked(tmp_path, text, message):
     with pytest.raises(AldaError, match=re.escape(message)):
         load_sweep(write(tmp_path, text))
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="needs a machine without CUDA")
+def test_a_run_that_keeps_failing_is_retried_then_reported_and_the_others_finish(tmp_path):
+    # train.device=cuda passes validation and fails when the run starts, on this machine.
+    text = SMOKE.read_text().replace("agents: [alda, sac]", "agents: [alda]").replace(
+        "seeds: [1, 2]", "seeds: [1]").replace("max_retries: 2", "max_retries: 1")
+    text = text.replace("  steps: 120", "  steps: 40")
+    text += "grid:\n  train.device: [cpu, cuda]\n"
+    path = write(tmp_path, text)
+    out = subprocess.run([sys.executable, "-m", "alda.cli", "sweep", str(path), "--out",
+                          str(tmp_path / "root"), "--no-report"], capture_output=True,
+                         text=True, timeout=600,
+                         env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")))
+    assert out.returncode == 1, out.stdout[-2000:] + out.stderr[-2000:]
+    failed = "cartpole-balance__alda__seed1__device=cuda"
+    assert f"run {failed} failed after 2 attempts" in out.stdout
+    assert "train.device=cuda but CUDA is not available" in out.stdout  # its last log lines
+    assert "sweep smoke: 1 done, 1 failed" in out.stdout
+    assert run_state(tmp_path / "root" / "cartpole-balance__alda__seed1__device=cpu") == "done"

@@ -1,0 +1,5 @@
+# DARLA on cartpole-balance: darla_walker_walk's values (each with its source there); the task is the
+# only change (action repeat follows it: 2 on finger-spin, 4 otherwise).
+base: darla_walker_walk
+env:
+  task: cartpole-balance

@@ -1,0 +1,5 @@
+# RePo on ball_in_cup-catch: repo_walker_walk's values (each with its source there); the task is the
+# only change (action repeat follows it: 2 on finger-spin, 4 otherwise).
+base: repo_walker_walk
+env:
+  task: ball_in_cup-catch
