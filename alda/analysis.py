@@ -465,9 +465,9 @@ def _critic_figures(agent: Agent, data: dict[str, np.ndarray], out: Path,
                     summary: dict[str, Any], title: str) -> list[str]:
     """The critic: its values against the returns that followed, and over an action
     sweep (q_values.csv/png); adds its numbers to `summary`."""
-    from alda.analysis_figures import _plt
+    from alda.plots import pyplot
 
-    plt = _plt()
+    plt = pyplot()
 
     critic = critic_diagnostics(agent, data)
     q, ret, sweep, grid = critic["q"], critic["returns"], critic["sweep"], critic["grid"]

@@ -4,18 +4,10 @@ it shows (suite, checkpoint step), every axis its quantity, every colour scale i
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from alda.plots import pyplot
 
 
 def _hwc(image: np.ndarray) -> np.ndarray:
@@ -24,7 +16,7 @@ def _hwc(image: np.ndarray) -> np.ndarray:
 
 def reconstructions(images: np.ndarray, decoded: np.ndarray, title: str, path: Path) -> None:
     """Originals over their decodings, (N, 3, H, W) uint8 each."""
-    plt = _plt()
+    plt = pyplot()
     n = len(images)
     fig, axes = plt.subplots(2, n, figsize=(1.3 * n, 3.0), squeeze=False)
     for i in range(n):
@@ -44,7 +36,7 @@ def reconstructions(images: np.ndarray, decoded: np.ndarray, title: str, path: P
 def traversals(rows: list[np.ndarray], codebook: np.ndarray, title: str, path: Path) -> None:
     """Row j: latent j set to each of its codebook values (columns, value above each
     tile), the other latents held at one observation's associated values."""
-    plt = _plt()
+    plt = pyplot()
     n_lat, n_val = codebook.shape
     fig, axes = plt.subplots(n_lat, n_val, figsize=(0.85 * n_val + 0.6, 0.95 * n_lat + 0.6),
                              squeeze=False)
@@ -67,7 +59,7 @@ def heatmap(matrix: np.ndarray, path: Path, title: str, xlabels: list[str], ylab
             colorbar: str, vmin: float = 0.0, vmax: float | None = None,
             xlabel: str = "") -> None:
     """One matrix, rows labelled 0..R-1 under `ylabel`, columns by `xlabels`."""
-    plt = _plt()
+    plt = pyplot()
     rows, cols = matrix.shape
     fig, ax = plt.subplots(figsize=(max(5.0, 0.35 * cols + 3), max(3.5, 0.3 * rows + 1.5)))
     im = ax.imshow(matrix, cmap="viridis", vmin=vmin, vmax=vmax, aspect="auto")
@@ -85,7 +77,7 @@ def importance(per_suite: dict[str, tuple[np.ndarray, list[str]]], path: Path,
                title: str) -> None:
     """DCI importance of each latent (rows) for each state variable (columns), a panel
     per suite; each column sums to 1."""
-    plt = _plt()
+    plt = pyplot()
     n = len(per_suite)
     cols = max(len(names) for _, names in per_suite.values())
     lat = max(m.shape[0] for m, _ in per_suite.values())
@@ -110,7 +102,7 @@ def association(displacement: dict[str, np.ndarray], agreement: dict[str, float]
     """How far the associative step moves each continuous latent onto the codebook,
     |z - z_d|, per suite (left), and how often a shifted suite's frame is associated with
     the same codebook entry as the training-suite frame of the same state (right)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [2, 1]})
     ax = axes[0]
     top = max(float(np.percentile(d, 99.5)) for d in displacement.values()) or 1.0
@@ -138,7 +130,7 @@ def trajectories(latents: np.ndarray, states: np.ndarray, names: list[str], path
                  title: str, action_repeat: int = 1) -> None:
     """One episode: every latent (left) and every state variable (right) over time, each
     standardised and drawn on its own line."""
-    plt = _plt()
+    plt = pyplot()
     t = np.arange(len(latents)) * action_repeat
     height = max(4.0, 0.28 * max(latents.shape[1], states.shape[1]) + 1.5)
     fig, axes = plt.subplots(1, 2, figsize=(12, height), sharex=True)

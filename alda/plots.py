@@ -5,6 +5,18 @@ from __future__ import annotations
 import csv
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
+
+
+def pyplot() -> Any:
+    """matplotlib.pyplot on the file-only Agg backend (no display needed): every figure
+    alda writes is drawn through this."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _read(path: Path) -> list[dict[str, str]]:
@@ -17,10 +29,7 @@ def _read(path: Path) -> list[dict[str, str]]:
 def plot_curves(run_dir: str | Path, out: str | Path | None = None, title: str = "") -> Path:
     """Evaluation return per suite (mean +- std over episodes) and the training metrics
     that show learning: episode return, critic loss, reconstruction PSNR, alpha."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     run_dir = Path(run_dir)
     out = Path(out) if out else run_dir / "curves.png"
@@ -126,10 +135,7 @@ def plot_comparison(runs: dict[str, str | Path], out: str | Path, suite: str = "
                     title: str = "") -> Path:
     """One suite's evaluation return for several runs, against agent steps and against
     training wall-clock (minutes): how much sooner a faster configuration gets there."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 3, figsize=(18, 4))
     for label, run_dir in runs.items():

@@ -215,10 +215,9 @@ def disentanglement_table(groups: dict[str, dict[str, list[Run]]]) -> list[dict[
 
 def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 2000) -> Path:
     """A panel per suite: each agent's mean return over runs with its 95% interval."""
-    import matplotlib
+    from alda.plots import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     all_runs = [r for runs in agents.values() for r in runs]
     suites = suites_of(all_runs)

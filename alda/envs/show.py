@@ -51,10 +51,9 @@ def suite_frames(
 
 def save_grid(images: dict[str, list[np.ndarray]], out: str | Path, title: str = "") -> Path:
     """Write the rows as a labelled PNG."""
-    import matplotlib
+    from alda.plots import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     out = Path(out)
     if out.parent and not out.parent.exists():
