@@ -293,10 +293,11 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
 
     if has_decoder(agent):
         idx = np.linspace(0, len(data["images"]) - 1, 8).astype(int)
-        figures.reconstructions(data["images"][idx], decode(agent, data[read][idx]),
+        decoded = decode(agent, data[read])  # once: the figure shows 8 of them
+        figures.reconstructions(data["images"][idx], decoded[idx],
                                 f"reconstructions: {suite}, {at}", out / "reconstructions.png")
         files.append("reconstructions.png")
-        mse = ((decode(agent, data[read]).astype(np.float64) - data["images"]) / 255.0) ** 2
+        mse = ((decoded.astype(np.float64) - data["images"]) / 255.0) ** 2
         summary["psnr_db"] = float(np.mean(-10 * np.log10(mse.reshape(len(mse), -1).mean(1)
                                                           + 1e-10)))
     else:
