@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from alda.checkpoint import atomic_write_bytes, fsync_dir
 from alda.errors import AldaError
 from alda.faults import failpoint
 from alda.replay import ReplayBuffer
@@ -39,14 +40,6 @@ FIELDS = ("frames", "actions", "rewards", "not_done", "episode_step", "has_next"
 
 class DamagedChunk(AldaError):
     """A replay chunk is missing, truncated or does not match its checksum."""
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 class _HashingWriter:
@@ -82,7 +75,7 @@ class ReplayStore:
             failpoint("replay_chunk_write")
             os.fsync(f.fileno())
         os.replace(tmp, path)
-        _fsync_dir(self.dir)
+        fsync_dir(self.dir)
         return {"file": name, "start": start, "end": end, "sha256": out.sha.hexdigest(),
                 "bytes": out.bytes}
 
@@ -171,8 +164,6 @@ class ReplayStore:
 
 def write_manifest(path: Path, manifest: dict[str, Any]) -> str:
     """Write the manifest atomically; returns its SHA-256 (the checkpoint records it)."""
-    from alda.checkpoint import atomic_write_bytes
-
     data = json.dumps(manifest).encode()
     atomic_write_bytes(path, data)
     return hashlib.sha256(data).hexdigest()
