@@ -1,5 +1,5 @@
-"""End to end: a tiny run, its run directory, resume after SIGKILL, SIGTERM, NaN guard,
-and the run directory's protection."""
+"""End to end: a tiny run, its run directory, SIGTERM, the NaN guard, and the run
+directory's protection (kills and resume: tests/test_faults.py)."""
 
 import csv
 import json
@@ -102,42 +102,6 @@ def _cli(args: list[str], **kw) -> subprocess.Popen:
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1")
     return subprocess.Popen([sys.executable, "-m", "alda.cli", *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
-
-
-DETERMINISTIC = TINY + ["train.steps=200", "train.checkpoint_every=40",
-                        "train.eval_every=100", "train.deterministic=true"]
-COMPARED = ("step", "episode", "updates", "episode_return", "critic_loss", "actor_loss",
-            "bce", "psnr", "alpha", "q1")
-
-
-def _compare(a: Path, b: Path, after: int) -> None:
-    ra = [r for r in rows(a) if int(r["step"]) > after]
-    rb = [r for r in rows(b) if int(r["step"]) > after]
-    assert ra and len(ra) == len(rb)
-    for x, y in zip(ra, rb):
-        assert {k: x.get(k) for k in COMPARED} == {k: y.get(k) for k in COMPARED}
-
-
-def test_sigkill_then_resume_reproduces_the_uninterrupted_run(tmp_path):
-    full = _cli(["train", "--out", str(tmp_path / "full"), *DETERMINISTIC])
-    assert full.wait(timeout=600) == 0, full.stdout.read()
-
-    run = tmp_path / "killed"
-    proc = _cli(["train", "--out", str(run), *DETERMINISTIC])
-    deadline = time.time() + 300
-    while not list((run / "checkpoints").glob("step_000000080.pt")) and time.time() < deadline:
-        time.sleep(0.05)
-        assert proc.poll() is None, proc.stdout.read()
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    resumed = _cli(["train", "--resume", str(run)])
-    out = resumed.communicate(timeout=600)[0]
-    assert resumed.returncode == 0, out
-    assert "resumed from" in out
-    last = load_checkpoint(sorted((run / "checkpoints").glob("step_*.pt"))[-1])
-    assert last["step"] == 200
-    _compare(tmp_path / "full" / "train.csv", run / "train.csv", after=80)
-    _compare(tmp_path / "full" / "eval.csv", run / "eval.csv", after=80)
 
 
 def test_sigterm_checkpoints_and_says_how_to_resume(tmp_path):
