@@ -34,7 +34,7 @@ import socket
 import threading
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -88,7 +88,7 @@ def _as_list(value: Any, key: str) -> list[Any]:
 
 
 def _value_text(value: Any) -> str:
-    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip() \
+    return yaml.safe_dump(value, default_flow_style=True).strip() \
         if isinstance(value, (list, dict)) else str(value)
 
 
@@ -422,7 +422,6 @@ class Status:
     state: str = "queued"  # queued, running, waiting (alive elsewhere), done, failed
     attempts: int = 0
     error: str = ""
-    since: float = field(default_factory=time.time)
 
 
 def progress_table(root: Path, sweep: Sweep, status: dict[str, Status]) -> str:

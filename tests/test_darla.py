@@ -7,7 +7,7 @@ import signal
 import numpy as np
 import pytest
 import torch
-from test_train import TINY, rows
+from test_train import TINY, rows, stop_after_update
 
 from alda.agents import make
 from alda.agents.darla import DARLAConfig, beta_vae_loss, kl_to_standard_normal
@@ -117,15 +117,7 @@ def test_a_run_stopped_or_killed_in_either_stage_resumes_there_exactly(
 
         t.agent.pretrain_update = stop_in_stage_one
     else:
-        original = t.agent.update
-
-        def stop_in_stage_two(replay, step):
-            metrics = original(replay, step)
-            if step == 63:
-                t._stop_signal = signal.SIGTERM
-            return metrics
-
-        t.agent.update = stop_in_stage_two
+        stop_after_update(t, 63)
     if where == "stage1-crash":
         with pytest.raises(Crash):
             t.run()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_train import TINY, _cli, rows
+from test_train import TINY, _cli, rows, stop_after_update
 
 from alda.envs import make_env
 from alda.errors import AldaError
@@ -65,15 +65,7 @@ def test_restore_episode_continues_the_episode_bit_for_bit(suite):
 def test_a_stop_mid_episode_resumes_inside_it_exactly(tmp_path, uninterrupted, capsys):
     cfg = make_config("cpu", RUN)
     t = Trainer(cfg, tmp_path / "run", quiet=True)
-    update = t.agent.update
-
-    def stop_at_57(replay, step):  # 17 steps into the second episode (40 steps each)
-        metrics = update(replay, step)
-        if step == 57:
-            t._stop_signal = signal.SIGTERM
-        return metrics
-
-    t.agent.update = stop_at_57
+    stop_after_update(t, 57)  # 17 steps into the second episode (40 steps each)
     assert t.run()["stopped"]
     Trainer(make_config("cpu", RUN), tmp_path / "run", resume=True).run()
     assert "at step 58, episode 1, 18 steps into the episode" in capsys.readouterr().out

@@ -3,12 +3,11 @@ KL balancing and imagination with autograd, the sequence filter's resets, and a 
 stopped mid-episode resuming exactly (the filter's belief included)."""
 
 import math
-import signal
 
 import numpy as np
 import pytest
 import torch
-from test_train import TINY, rows
+from test_train import TINY, rows, stop_after_update
 from torch.distributions import Normal, kl_divergence
 
 from alda.agents import make
@@ -131,15 +130,7 @@ def test_a_sequence_longer_than_an_episode_is_one_clear_error(tmp_path):
 def test_a_run_stopped_mid_episode_resumes_with_its_filter_exactly(tmp_path):
     Trainer(make_config("cpu", REPO_RUN), tmp_path / "full", quiet=True).run()
     t = Trainer(make_config("cpu", REPO_RUN), tmp_path / "run", quiet=True)
-    update = t.agent.update
-
-    def stop_at_57(replay, step):  # mid-episode, after an evaluation inside the episode
-        metrics = update(replay, step)
-        if step == 57:
-            t._stop_signal = signal.SIGTERM
-        return metrics
-
-    t.agent.update = stop_at_57
+    stop_after_update(t, 57)  # mid-episode, after an evaluation inside the episode
     assert t.run()["stopped"]
     saved = torch.load(sorted((tmp_path / "run" / "checkpoints").glob("*.pt"))[-1],
                        weights_only=True)

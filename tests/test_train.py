@@ -30,6 +30,19 @@ def tiny(*extra: str):
     return make_config("cpu", TINY + list(extra))
 
 
+def stop_after_update(trainer: Trainer, at: int) -> None:
+    """Make `trainer` act as if SIGTERM arrived during its update at agent step `at`."""
+    update = trainer.agent.update
+
+    def stopping(replay, step):
+        metrics = update(replay, step)
+        if step == at:
+            trainer._stop_signal = signal.SIGTERM
+        return metrics
+
+    trainer.agent.update = stopping
+
+
 def rows(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))

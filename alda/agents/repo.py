@@ -345,8 +345,7 @@ class RePo(Agent):
 
         actor_loss, value_loss, am = self.actor_value_losses(filt)
         self.actor_optimizer.zero_grad(set_to_none=True)
-        self.value_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward(retain_graph=False)
+        actor_loss.backward()  # reaches the actor only: model and value were frozen
         nn.utils.clip_grad_norm_(self.actor.parameters(), c.grad_clip)
         self.actor_optimizer.step()
         self.value_optimizer.zero_grad(set_to_none=True)

@@ -280,6 +280,13 @@ class PixelDMC(gym.Env):
     # -- gymnasium API -------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        time_step = self._begin_episode(seed)
+        frame = self._render_frame()
+        self._frames = [frame] * self.frame_stack
+        return self._stacked(), self._info(time_step)
+
+    def _begin_episode(self, seed: int | None) -> Any:
+        """An episode's start without rendering: seeds, task, counters, distractions."""
         if seed is not None:
             self._seed_all(seed)
         time_step = self._dm_env.reset()
@@ -287,10 +294,8 @@ class PixelDMC(gym.Env):
         self._sim_steps = 0
         for d in self.distractions:
             d.reset(self.scene_rng)
-        frame = self._render_frame()
-        self._frames = [frame] * self.frame_stack
         self._needs_reset = False
-        return self._stacked(), self._info(time_step)
+        return time_step
 
     def step(self, action):
         if self._needs_reset:
@@ -346,12 +351,7 @@ class PixelDMC(gym.Env):
         than setting the saved physics, also brings back what a task or a distraction
         keeps outside the physics (its random state, a background video's frame, a
         camera's drift). Returns False when an action ends the episode early."""
-        self._seed_all(seed)
-        self._dm_env.reset()
-        self._agent_steps = self._sim_steps = 0
-        for d in self.distractions:
-            d.reset(self.scene_rng)
-        self._needs_reset = False
+        self._begin_episode(seed)
         for action in np.asarray(actions):
             if self._needs_reset:
                 return False
