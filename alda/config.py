@@ -58,6 +58,10 @@ class TrainConfig:
     eval_episodes: int = option(10, "episodes per suite per evaluation (0: no evaluation)")
     eval_suites: list[str] = option(["train", "color_hard", "distracting_cs"],
                                     "suites evaluated zero-shot")
+    shifted_eval_every: int | None = option(
+        None, "agent steps between evaluations of the suites other than env.train_suite, a "
+        "multiple of eval_every (null: every evaluation); step 0 and the last step always "
+        "evaluate every suite")
     eval_workers: int = option(0, "evaluation worker processes (0: in this process)")
     eval_video: bool = option(False, "save each evaluation's first episode as mp4")
     checkpoint_every: int = option(50_000, "agent steps between checkpoints (at episode "
@@ -342,6 +346,11 @@ def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
     if min(t.seed_steps, t.eval_episodes, t.eval_workers, t.analysis_frames) < 0:
         problems.append("train.seed_steps, eval_episodes, eval_workers and analysis_frames "
                         "must be >= 0")
+    if t.shifted_eval_every is not None and (
+            t.shifted_eval_every < 1 or t.shifted_eval_every % t.eval_every):
+        problems.append(f"train.shifted_eval_every must be a positive multiple of "
+                        f"train.eval_every ({t.eval_every}), or null; got "
+                        f"{t.shifted_eval_every}")
     if t.batch_size > t.buffer_capacity:
         problems.append(f"train.batch_size ({t.batch_size}) is larger than "
                         f"train.buffer_capacity ({t.buffer_capacity})")

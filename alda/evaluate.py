@@ -154,11 +154,13 @@ class Evaluator:
         return [SuiteResult(first, run_episodes(policy, env, episodes, eval_seed(self.seed)))]
 
     def evaluate(self, agent: Agent, episodes: int, video_dir: Path | None = None,
-                 tag: str = "") -> list[SuiteResult]:
+                 tag: str = "", suites: list[str] | None = None) -> list[SuiteResult]:
+        """The agent's mean action on each of `suites` (default: all of this evaluator's)."""
+        suites = self.suites if suites is None else suites
         if self.workers > 0:
-            return self._evaluate_in_workers(agent, episodes, video_dir, tag)
+            return self._evaluate_in_workers(agent, episodes, video_dir, tag, suites)
         results = []
-        for suite in self.suites:
+        for suite in suites:
             video = video_dir / f"{tag}{suite}.mp4" if video_dir else None
             returns = run_episodes(agent, self.env(suite), episodes, eval_seed(self.seed),
                                    video_path=video)
@@ -166,7 +168,7 @@ class Evaluator:
         return results
 
     def _evaluate_in_workers(self, agent: Agent, episodes: int, video_dir: Path | None,
-                             tag: str) -> list[SuiteResult]:
+                             tag: str, suites: list[str]) -> list[SuiteResult]:
         if self.pool is None:
             self.pool = ProcessPoolExecutor(self.workers,
                                             mp_context=multiprocessing.get_context("spawn"))
@@ -178,7 +180,7 @@ class Evaluator:
         futures = {suite: [self.pool.submit(
             _worker_episodes, spec, env_cfg, suite, n, self.seed, start,
             str(video_dir / f"{tag}{suite}.mp4") if (video_dir and start == 0) else None)
-            for start, n in chunks] for suite in self.suites}
+            for start, n in chunks] for suite in suites}
         return [SuiteResult(s, [r for f in fs for r in f.result()]) for s, fs in futures.items()]
 
     def close(self) -> None:

@@ -100,12 +100,22 @@ class Schedule:
     log_every: int
     checkpoint_every: int
     time_limit_min: float
+    shifted_eval_every: int | None = None
 
     @classmethod
     def from_config(cls, t: Any) -> Schedule:
         seed_updates = t.seed_updates if t.seed_updates is not None else t.seed_steps
         return cls(t.steps, t.seed_steps, seed_updates, t.eval_every, t.eval_episodes > 0,
-                   t.log_every, t.checkpoint_every, t.time_limit_min)
+                   t.log_every, t.checkpoint_every, t.time_limit_min, t.shifted_eval_every)
+
+    def suites_due(self, step: int, suites: list[str], train_suite: str) -> list[str]:
+        """The suites a scheduled evaluation at `step` covers: the shifted ones only every
+        shifted_eval_every steps (and at step 0), so that a CPU run spends its minutes on
+        updates; the run's last step evaluates every suite whatever this says."""
+        every = self.shifted_eval_every
+        if every is None or step % every == 0:
+            return list(suites)
+        return [s for s in suites if s == train_suite]
 
     def seeding(self, step: int) -> bool:
         return step < self.seed_steps
@@ -426,7 +436,8 @@ class Trainer:
         return self.state.elapsed + time.time() - self.t_start
 
     # -------------------------------------------------------------- evaluation
-    def evaluate(self, random_policy: bool = False) -> list[SuiteResult]:
+    def evaluate(self, random_policy: bool = False,
+                 suites: list[str] | None = None) -> list[SuiteResult]:
         t = self.cfg.train
         if random_policy:
             results = self.evaluator.random_baseline(t.eval_episodes)
@@ -436,7 +447,8 @@ class Trainer:
             # episodes; the training episode then goes on with its own belief.
             kept = self.agent.episode_state()
             results = self.evaluator.evaluate(self.agent, t.eval_episodes, video_dir,
-                                              tag=f"step{self.state.step:09d}_")
+                                              tag=f"step{self.state.step:09d}_",
+                                              suites=suites)
             self.agent.load_episode_state(kept)
         self.log.eval_rows(self.state, results, "random" if random_policy else "agent",
                            self._elapsed())
@@ -552,7 +564,10 @@ class Trainer:
         last_checkpoint = s.step
         while s.step < sched.steps:
             if sched.evaluate and s.step >= s.next_eval:
-                self.evaluate()
+                due = sched.suites_due(s.step, self.cfg.train.eval_suites,
+                                       self.cfg.env.train_suite)
+                if due:
+                    self.evaluate(suites=due)
                 s.next_eval = sched.next_eval(s.step)
             action = self._act(obs)
             if sched.pretrain_now(s.step) and not self._pretrain(action):
@@ -589,12 +604,14 @@ class Trainer:
             if self._stop_signal is not None:
                 return self._stopped()
 
-        # Every run ends with an evaluation of its last step (unless one was just made),
-        # also when steps is no multiple of eval_every or the time limit stopped it.
-        evaluated = any(r["policy"] == "agent" and int(float(r["step"])) == s.step
-                        for r in self.log.eval_csv.rows)
-        if sched.evaluate and not evaluated:
-            self.evaluate()
+        # Every run ends with an evaluation of its last step on every suite (those not
+        # just evaluated), also when steps is no multiple of eval_every or the time limit
+        # stopped it.
+        evaluated = {r["suite"] for r in self.log.eval_csv.rows
+                     if r["policy"] == "agent" and int(float(r["step"])) == s.step}
+        missing = [x for x in self.cfg.train.eval_suites if x not in evaluated]
+        if sched.evaluate and missing:
+            self.evaluate(suites=missing)
             s.next_eval = sched.next_eval(s.step)  # the next one, should the run be extended
         if s.step > last_checkpoint or not self.checkpoints.paths():
             self.save_checkpoint()

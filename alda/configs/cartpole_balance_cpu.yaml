@@ -9,11 +9,16 @@
 # - seed_updates 50 (release: 1000): a long burst on the 1000 random-action steps alone
 #   fitted the critic to random data; 50 is enough to start learning, measured 873 in 80
 #   minutes at these settings against 501-507 with 500-1000.
-# - eval_every 2000 on the three suites, 10 episodes each with the mean action: one round
-#   costs about two minutes in which nothing trains.
-# - time_limit_min 112: training stops at the first episode end past 112 minutes of
-#   wall-clock (summed over resumes), then the last step is evaluated and checkpointed, so
-#   the run ends inside 120 minutes whatever the VM's speed; steps is only a ceiling.
+# - eval_every 2000 on `train`, 10 episodes with the mean action (about 40 s); the shifted
+#   suites (shifted_eval_every 30000) only at step 0 and at the last step. A round of all
+#   three suites costs about two minutes in which nothing trains: every 2,000 steps that
+#   was 12 of the 112 minutes, and the previous runs solved the task at 12,000 steps but
+#   had not yet held it when the clock stopped (docs/results/README.md). The ~9 minutes
+#   saved buy about 1,000 more updates.
+# - time_limit_min 114: training stops at the first episode end past 114 minutes of
+#   wall-clock (summed over resumes), then the last step is evaluated on every suite and
+#   checkpointed; the previous runs took 2-3 minutes for that, so the run ends inside 120
+#   minutes whatever the VM's speed; steps is only a ceiling.
 # - bf16 encoder/decoder and torch.compile: the fastest CPU switches (docs/benchmarks.md),
 #   1.73x the fp32 eager pace at the same time on the same machine.
 # The earlier presets of this experiment are kept with their results in docs/results/.
@@ -30,10 +35,11 @@ train:
   eval_every: 2000
   eval_episodes: 10
   eval_suites: [train, color_hard, distracting_cs]
+  shifted_eval_every: 30000
   checkpoint_every: 2000
   log_every: 250
   seed: 1
-  time_limit_min: 112
+  time_limit_min: 114
 agent:
   precision: bf16
   compile: default
