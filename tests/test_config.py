@@ -38,6 +38,8 @@ def test_overrides_dotted_and_bare():
     (["seed"], "not of the form key=value"),
     (["agent.beta=-1"], "impossible value for agent.beta"),
     (["env.train_suite=colour_easy"], "env.train_suite: unknown suite 'colour_easy'"),
+    (["eval_every=2000", "shifted_eval_every=3000"],
+     "train.shifted_eval_every must be a positive multiple of train.eval_every"),
     # An ALDA-only key given to another agent: one error listing that agent's keys.
     (["agent_name=sac", "agent.beta=10"], "unknown config key 'agent.beta'"),
     (["agent_name=sac", "beta=10"], "unknown config key 'beta'"),

@@ -245,6 +245,18 @@ def test_a_run_always_ends_with_an_evaluation_of_its_last_step(tmp_path):
     assert sorted(int(r["step"]) for r in evals if r["policy"] == "agent") == [0, 40, 60]
 
 
+def test_shifted_suites_are_evaluated_on_their_own_schedule_and_at_the_last_step(tmp_path):
+    """shifted_eval_every=80 with eval_every=40: `train` at every evaluation, the shifted
+    suites at 0, 80 and the run's last step (100, no multiple of either) only, each once."""
+    cfg = tiny("train.steps=100", "train.eval_every=40", "train.shifted_eval_every=80",
+               "train.checkpoint_every=1000", "train.eval_suites=[train,color_hard]")
+    Trainer(cfg, tmp_path / "run", quiet=True).run()
+    evals = [(int(r["step"]), r["suite"]) for r in rows(tmp_path / "run" / "eval.csv")
+             if r["policy"] == "agent"]
+    assert evals == [(0, "train"), (0, "color_hard"), (40, "train"), (80, "train"),
+                     (80, "color_hard"), (100, "train"), (100, "color_hard")]
+
+
 def test_an_extended_run_keeps_its_last_evaluation_and_evaluates_on_schedule(tmp_path):
     """A finished run resumed with more steps keeps the evaluation of its old last step
     and evaluates again on the schedule (it used to evaluate never again)."""
