@@ -165,6 +165,18 @@ def curve(runs: list[Run], suite: str, reps: int = 2000, seed: int = 0
     return np.array(common), np.array(mean), np.array(lo), np.array(hi)
 
 
+def finals_past(runs: list[Run], suite: str, last_common: int) -> list[tuple[int, float]]:
+    """(environment step, return) of each run's last evaluation on `suite` that lies past
+    `last_common`, the curve's last common step: runs stopped by a time limit end at
+    different steps, so their last evaluations are drawn one by one."""
+    out = []
+    for r in runs:
+        final = r.final(suite)
+        if final is not None and final[0] * r.action_repeat > last_common:
+            out.append((final[0] * r.action_repeat, final[1]))
+    return out
+
+
 def random_return(run: Run, suite: str) -> float | None:
     """The random policy's return: it does not look at the pixels, so a run evaluates it
     once, on its first suite, and it stands for every suite (alda/evaluate.py)."""
@@ -230,6 +242,10 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
                 continue
             line, = ax.plot(steps, mean, marker="o", ms=3, label=f"{agent} ({len(runs)} runs)")
             ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
+            finals = finals_past(runs, suite, int(steps[-1]))
+            if finals:
+                ax.scatter(*zip(*finals), marker="x", s=24, color=line.get_color(),
+                           label=f"{agent}: a run's last evaluation, past the common steps")
         randoms = [v for v in (random_return(r, suite) for r in all_runs) if v is not None]
         if randoms:
             ax.axhline(float(np.mean(randoms)), color="grey", ls="--", lw=1,

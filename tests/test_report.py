@@ -12,7 +12,7 @@ import yaml
 
 from alda.cli import main
 from alda.errors import AldaError
-from alda.report import bootstrap_ci, iqm, report
+from alda.report import bootstrap_ci, curve, finals_past, iqm, load_run, report
 
 
 def make_run(root: Path, name: str, finals: dict[str, float], task="cartpole-balance",
@@ -86,6 +86,17 @@ def test_report_groups_seeds_and_intervals_hold_the_runs(tmp_path):
     assert "| alda | train | 3 | 783.3 [" in text
     assert "| alda | train | latent_model | 1 | 0.200 | 0.500 |" in text
     assert (out / "final_returns.csv").is_file() and (out / "disentanglement.csv").is_file()
+
+
+def test_runs_stopped_at_different_steps_keep_their_last_evaluations(tmp_path):
+    """Time-limited runs: the curve stops at the last step all runs share; the later last
+    evaluations come back one by one, in environment steps (action repeat 8)."""
+    a = load_run(make_run(tmp_path, "a", {"train": 900.0}, steps=(0, 1000, 1500)))
+    b = load_run(make_run(tmp_path, "b", {"train": 600.0}, seed=2, steps=(0, 1000)))
+    c = load_run(make_run(tmp_path, "c", {"train": 700.0}, seed=3, steps=(0, 1000, 1200)))
+    steps, mean, _, _ = curve([a, b, c], "train", reps=100)
+    assert steps.tolist() == [0, 8000]
+    assert finals_past([a, b, c], "train", int(steps[-1])) == [(12000, 900.0), (9600, 700.0)]
 
 
 def test_report_reads_a_sweep_root_and_splits_groups_by_config_keys(tmp_path, capsys):
