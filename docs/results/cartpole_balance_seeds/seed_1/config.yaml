@@ -1,4 +1,5 @@
 agent_name: alda
+note: ''
 env:
   task: cartpole-balance
   action_repeat: 8
@@ -7,6 +8,7 @@ env:
   colors: null
   videos: null
   intensity: 0.025
+  train_suite: train
 train:
   steps: 30000
   seed_steps: 1000
@@ -19,6 +21,7 @@ train:
   - train
   - color_hard
   - distracting_cs
+  shifted_eval_every: 30000
   eval_workers: 0
   eval_video: false
   checkpoint_every: 2000
@@ -29,11 +32,9 @@ train:
   device: auto
   deterministic: false
   threads: 1
-  time_limit_min: 112.0
+  time_limit_min: 114.0
+  analysis_frames: 0
 agent:
-  num_latents: 12
-  values_per_latent: 12
-  beta: 100.0
   embedding_size: 256
   hidden_dim: 1024
   discount: 0.99
@@ -50,6 +51,9 @@ agent:
   target_update_freq: 2
   critic_tau: 0.01
   encoder_tau: 0.05
+  num_latents: 12
+  values_per_latent: 12
+  beta: 100.0
   encoder_lr: 0.001
   encoder_weight_decay: 0.1
   latent_lr: 0.001
@@ -58,6 +62,5 @@ agent:
   quantization_weight: 0.0
   reuse_encoder_pass: true
   precision: bf16
-  channels_last: false
   channels_last_layers: []
   compile: default

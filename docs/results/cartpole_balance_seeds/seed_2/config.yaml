@@ -21,6 +21,7 @@ train:
   - train
   - color_hard
   - distracting_cs
+  shifted_eval_every: 30000
   eval_workers: 0
   eval_video: false
   checkpoint_every: 2000
@@ -31,7 +32,7 @@ train:
   device: auto
   deterministic: false
   threads: 1
-  time_limit_min: 112.0
+  time_limit_min: 114.0
   analysis_frames: 0
 agent:
   embedding_size: 256
