@@ -12,47 +12,35 @@ every column all runs have ("-" where one lacks it).
 from __future__ import annotations
 
 import argparse
-import csv
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
-
-def read_evals(run: Path) -> tuple[float, dict[str, dict[int, float]]]:
-    """The random policy's return and {suite: {step: mean return}} of the agent."""
-    path = run / "eval.csv"
-    if not path.is_file():
-        raise SystemExit(f"seed_table: {path} not found (is {run} a run directory?)")
-    random, evals = float("nan"), {}
-    with open(path, newline="") as f:
-        for row in csv.DictReader(f):
-            value = float(row["return_mean"])
-            if row["policy"] == "random":
-                random = value
-            else:
-                evals.setdefault(row["suite"], {})[int(float(row["step"]))] = value
-    return random, evals
+from alda.errors import AldaError
+from alda.report import Run, load_run, random_return
 
 
 def cell(value: float) -> str:
     return "-" if np.isnan(value) else f"{value:.1f}"
 
 
-def table(runs: list[Path], every: int, links_from: Path) -> str:
-    data = [read_evals(r) for r in runs]
-    shifted = [s for s in data[0][1] if s != "train"]
+def table(runs: list[Run], every: int, links_from: Path) -> str:
+    shifted = [s for s in runs[0].evals if s != "train"]
     # Every scheduled step some run evaluated; a run that stopped before one shows "-".
-    grid = sorted({s for _, e in data for s in e["train"] if s > 0 and s % every == 0})
+    grid = sorted({s for r in runs for s in r.evals["train"] if s > 0 and s % every == 0})
     head = (["seed", "random policy", "untrained (step 0)"] + [f"{s:,}" for s in grid]
             + ["last `train` (step)"]
             + [f"`{s}` step 0 / last (best trained)" for s in shifted] + ["files"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     columns: list[list[float]] = [[] for _ in range(2 + len(grid) + 1 + len(shifted))]
-    for run, (random, evals) in zip(runs, data):
-        train = evals["train"]
+    for run in runs:
+        evals, train = run.evals, run.evals["train"]
         last = max(train)
-        values = [random, train[0]] + [train.get(s, float("nan")) for s in grid] + [train[last]]
+        random = random_return(run, "train")
+        values = ([float("nan") if random is None else random, train[0]]
+                  + [train.get(s, float("nan")) for s in grid] + [train[last]])
         cells = [cell(v) for v in values[:-1]] + [f"{train[last]:.1f} ({last:,})"]
         for suite in shifted:
             points = evals[suite]
@@ -61,9 +49,9 @@ def table(runs: list[Path], every: int, links_from: Path) -> str:
             values.append(points[max(points)])
         for column, v in zip(columns, values):
             column.append(v)
-        seed = run.name.removeprefix("seed_")
-        link = Path(os.path.relpath(run.resolve(), links_from.resolve())).as_posix()
-        lines.append(f"| {seed} | " + " | ".join(cells) + f" | [{run.name}/]({link}) |")
+        link = Path(os.path.relpath(run.path.resolve(), links_from.resolve())).as_posix()
+        lines.append(f"| {run.seed} | " + " | ".join(cells)
+                     + f" | [{run.path.name}/]({link}) |")
     means = [np.mean(c) for c in columns]  # nan where a run lacks the column
     cells = [cell(m) for m in means[:2 + len(grid)]]
     cells.append(f"**{means[2 + len(grid)]:.1f}** (std {np.std(columns[2 + len(grid)]):.1f})")
@@ -80,7 +68,11 @@ def main() -> None:
     parser.add_argument("--links-from", type=Path, default=Path("docs/results"),
                         help="the page's folder, for the links to the runs")
     args = parser.parse_args()
-    print(table(args.runs, args.every, args.links_from))
+    try:
+        runs = [load_run(r) for r in args.runs]  # the report's reader of eval.csv
+    except AldaError as exc:
+        sys.exit(f"seed_table: {exc}")
+    print(table(runs, args.every, args.links_from))
 
 
 if __name__ == "__main__":

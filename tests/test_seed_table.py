@@ -7,6 +7,10 @@ import csv
 import importlib.util
 from pathlib import Path
 
+import yaml
+
+from alda.report import Run, load_run
+
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "seed_table.py"
 
 
@@ -17,22 +21,24 @@ def load_script():
     return module
 
 
-def write_run(run: Path, rows: list[tuple[int, str, str, float]]) -> Path:
+def write_run(run: Path, seed: int, rows: list[tuple[int, str, str, float]]) -> Run:
     run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(
+        {"env": {"task": "cartpole-balance", "action_repeat": 8}, "train": {"seed": seed}}))
     with open(run / "eval.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["step", "suite", "policy", "return_mean"])
         w.writerows(rows)
-    return run
+    return load_run(run)
 
 
 def test_table_rows_and_means_hand_worked(tmp_path):
-    a = write_run(tmp_path / "seeds" / "seed_1", [
+    a = write_run(tmp_path / "seeds" / "seed_1", 1, [
         (0, "train", "random", 250.0), (0, "train", "agent", 300.0),
         (0, "color_hard", "agent", 310.0), (2000, "train", "agent", 400.0),
         (4000, "train", "agent", 900.0), (4500, "train", "agent", 800.0),
         (4500, "color_hard", "agent", 700.0)])
-    b = write_run(tmp_path / "seeds" / "seed_2", [
+    b = write_run(tmp_path / "seeds" / "seed_2", 2, [
         (0, "train", "random", 270.0), (0, "train", "agent", 500.0),
         (0, "color_hard", "agent", 480.0), (2000, "train", "agent", 600.0),
         (4250, "train", "agent", 900.0), (4250, "color_hard", "agent", 850.0)])
