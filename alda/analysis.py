@@ -18,6 +18,7 @@ reads, and is skipped with a line saying so otherwise.
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -152,26 +153,56 @@ def replay(env: Any, data: dict[str, Any], seed: int = 0) -> tuple[np.ndarray, f
 
 
 def state_probe(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
-                train_fraction: float = 0.8) -> np.ndarray:
+                groups: np.ndarray | None = None, train_fraction: float = 0.8) -> np.ndarray:
     """Held-out R^2 of a ridge regression from `features` (N, D) to each state variable.
 
-    Fitted on the first `train_fraction` of the (time-ordered) samples and scored on the
-    rest, so neighbouring frames do not leak between the two. A linear probe: a state
-    variable the critic's MLP could read only through a complicated function scores low."""
-    n = len(features)
-    cut = int(n * train_fraction)
-    if cut < 2 or n - cut < 2:
-        raise ValueError(f"state_probe needs more samples than {n}")
+    With `groups` (each sample's episode) of at least two values: leave one episode out.
+    Each episode is predicted by a probe fitted on the others, and R^2 is taken over all
+    these held-out predictions against the variance of all the states. Whole episodes are
+    held out, so neighbouring frames do not leak; every episode is scored, so one unusual
+    episode (one where the pole fell) weighs as one of several, not as the whole test set.
+    Without them: fitted on the first `train_fraction` of the (time-ordered) samples and
+    scored on the rest. A linear probe: a state variable the critic's MLP could read only
+    through a complicated function scores low."""
     x = np.asarray(features, np.float64)
     y = np.asarray(states, np.float64)
-    mu, sd = x[:cut].mean(0), x[:cut].std(0) + 1e-8
-    x = np.concatenate([(x - mu) / sd, np.ones((n, 1))], axis=1)
-    reg = ridge * np.eye(x.shape[1])
-    reg[-1, -1] = 0.0  # the intercept is not shrunk
-    w = np.linalg.solve(x[:cut].T @ x[:cut] + reg, x[:cut].T @ y[:cut])
-    residual = ((x[cut:] @ w - y[cut:]) ** 2).sum(0)
-    total = ((y[cut:] - y[cut:].mean(0)) ** 2).sum(0) + 1e-12
+    n = len(x)
+    if groups is not None and len(np.unique(groups)) >= 2:
+        g = np.asarray(groups)
+        folds = [g == e for e in np.unique(g)]
+    else:
+        cut = int(n * train_fraction)
+        if cut < 2 or n - cut < 2:
+            raise ValueError(f"state_probe needs more samples than {n}")
+        folds = [np.arange(n) >= cut]
+    predicted = np.empty_like(y)
+    for test in folds:
+        predicted[test] = _ridge_fit(x[~test], y[~test], ridge)(x[test])
+    scored = np.any(folds, axis=0)
+    residual = ((predicted[scored] - y[scored]) ** 2).sum(0)
+    total = ((y[scored] - y[scored].mean(0)) ** 2).sum(0) + 1e-12
     return 1.0 - residual / total
+
+
+def _ridge_fit(x: np.ndarray, y: np.ndarray,
+               ridge: float) -> Callable[[np.ndarray], np.ndarray]:
+    """Ridge regression on standardised features with an unshrunk intercept; returns the
+    predictor. A feature (almost) constant where the probe is fitted is left out: it holds
+    nothing to learn, and standardised by its near-zero spread it would turn any other
+    value of it in the held-out frames (an associated latent that moves to another codebook
+    entry only there) into an enormous prediction."""
+    mu, sd = x.mean(0), x.std(0)
+    live = sd > 1e-3 * max(float(sd.max()), 1e-12)
+    mu, sd = mu[live], sd[live]
+
+    def design(v: np.ndarray) -> np.ndarray:
+        return np.concatenate([(v[:, live] - mu) / sd, np.ones((len(v), 1))], axis=1)
+
+    fitted = design(x)
+    reg = ridge * np.eye(fitted.shape[1])
+    reg[-1, -1] = 0.0  # the intercept is not shrunk
+    w = np.linalg.solve(fitted.T @ fitted + reg, fitted.T @ y)
+    return lambda new: design(new) @ w
 
 
 def discounted_returns(rewards: np.ndarray, episodes: np.ndarray, ends: np.ndarray,
@@ -328,7 +359,8 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
 
     # What the critic sees: the (associated) latents of the whole stack, against the
     # continuous ones before association (what the association keeps).
-    probe = {k: state_probe(data[k], s) for k in ("z_d_stack", "z_stack") if k in data}
+    probe = {k: state_probe(data[k], s, groups=data["episodes"])
+             for k in ("z_d_stack", "z_stack") if k in data}
     with open(out / "state_probe.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["features", *names])

@@ -119,6 +119,47 @@ def test_state_probe_reads_linear_state_and_not_noise():
     assert state_probe(pos, pos[:, 1:] - pos[:, :1])[0] > 0.999
 
 
+def test_state_probe_holds_out_whole_episodes_hand_worked():
+    # Features carry nothing (constant), so each held-out episode is predicted by the mean
+    # of the other episodes' states. Episodes: [0, 0], [2, 2], [4, 4] -> predictions 3, 2,
+    # 1; squared residuals 2*(9 + 0 + 9) = 36; variance about the mean 2: 2*(4 + 0 + 4) =
+    # 16; R^2 = 1 - 36/16 = -1.25.
+    x = np.zeros((6, 1))
+    y = np.array([[0.0], [0.0], [2.0], [2.0], [4.0], [4.0]])
+    groups = np.array([0, 0, 1, 1, 2, 2])
+    assert state_probe(x, y, groups=groups)[0] == pytest.approx(-1.25)
+    # Without groups: the first 80% (4 samples, mean 1) predicts the last 2 (both 4), whose
+    # own variance is 0: R^2 = 1 - 18/1e-12, hugely negative.
+    assert state_probe(x, y)[0] < -1e12
+
+
+def test_state_probe_by_episode_is_not_decided_by_the_last_episode():
+    # Five episodes whose state is linear in the features; the last episode's states lie
+    # in a narrow band. Scored on the last fifth alone, small probe errors are large
+    # against that band's own variance; scored over every episode they are not.
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(500, 4))
+    y = x @ np.array([[1.0], [0.5], [0.0], [0.0]]) + 0.3 * rng.normal(size=(500, 1))
+    x[400:] *= 0.05
+    y[400:] = x[400:] @ np.array([[1.0], [0.5], [0.0], [0.0]]) + 0.3 * rng.normal(size=(100, 1))
+    groups = np.repeat(np.arange(5), 100)
+    assert state_probe(x, y)[0] < 0.0
+    assert state_probe(x, y, groups=groups)[0] > 0.85
+
+
+def test_state_probe_ignores_a_feature_constant_where_it_is_fitted():
+    # Feature 1 barely moves (1e-6) in the fitted episodes and is 1 in the held-out one (a
+    # codebook entry visited only there). Standardised by its tiny spread, the held-out
+    # value would be ~1e6 spreads away and any chance weight would blow up the
+    # prediction; left out, the probe reads the state from feature 0 (R^2 = 4 / 4.01).
+    rng = np.random.default_rng(2)
+    x = np.stack([rng.normal(size=300), 1e-6 * rng.normal(size=300)], axis=1)
+    y = 2.0 * x[:, :1] - 1.0 + 0.1 * rng.normal(size=(300, 1))
+    x[200:, 1] = 1.0
+    groups = np.repeat([0, 1, 2], 100)
+    assert state_probe(x, y, groups=groups)[0] > 0.99
+
+
 def test_evaluation_video_is_a_decodable_mp4(tmp_path):
     import av
 
