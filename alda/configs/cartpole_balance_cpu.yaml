@@ -1,7 +1,7 @@
 # ALDA solves cartpole-balance from pixels on a 2-core CPU in 120 minutes of wall-clock
-# (docs/results/README.md, "three seeds"). Method, losses, optimisers and network as at the
-# paper's scale (docs/method.md); only the run's settings are sized for the CPU, each for a
-# measured reason:
+# (docs/results/README.md, "three seeds": seeds 1-3 ended at 904, 926 and 829, mean 886).
+# Method, losses, optimisers and network as at the paper's scale (docs/method.md); only the
+# run's settings are sized for the CPU, each for a measured reason:
 # - action_repeat 8 (paper: 4): one update per agent step, so a CPU-minute of updates
 #   covers twice the simulated time of action repeat 4; an episode is 125 agent steps.
 # - batch_size 64 (paper: 128): half the cost of an update at the paper's batch; at 32 the
