@@ -59,15 +59,27 @@ def sequence_shape(agent_name: str) -> tuple[int, int] | None:
     return int(cfg.batch_size), int(cfg.sequence_length)
 
 
-def variants_for(agent_name: str) -> dict[str, dict[str, Any]]:
+def bf16_timed(bf16: str, device: torch.device) -> tuple[bool, str]:
+    """Whether to time bf16 (`--bf16 auto|on|off`; auto: only where the hardware computes
+    it natively, as agent.precision=auto decides), and why."""
+    from alda.fastpath import resolve_precision
+
+    if bf16 in ("on", "off"):
+        return bf16 == "on", f"--bf16 {bf16}"
+    precision, why = resolve_precision("auto", device)
+    return precision == "bf16", why
+
+
+def variants_for(agent_name: str, bf16: bool = True) -> dict[str, dict[str, Any]]:
     """The speed settings an agent's config offers: fp32 always; bf16 where it has
-    `precision`; the straightforward separate passes where it has `reuse_encoder_pass`."""
+    `precision` (and `bf16`); the straightforward separate passes where it has
+    `reuse_encoder_pass`."""
     fields = {f.name for f in dataclasses.fields(agent_class(agent_name).config_class)}
     # An agent that updates in bursts (RePo: train_steps every train_every steps) is timed
     # per single update.
     burst = {"train_every": 1, "train_steps": 1} if "train_every" in fields else {}
     out: dict[str, dict[str, Any]] = {"fp32": burst}
-    if "precision" in fields:
+    if "precision" in fields and bf16:
         out["bf16"] = {"precision": "bf16"}
     if "reuse_encoder_pass" in fields:
         out["fp32_straightforward"] = {"reuse_encoder_pass": False}
@@ -325,7 +337,7 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
 def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: bool = False,
         env_steps: int = 200, task: str = "walker-walk", compile_mode: str = "off",
         tune: bool = False, agent_name: str = "alda",
-        agent_config: dict[str, Any] | None = None) -> dict[str, Any]:
+        agent_config: dict[str, Any] | None = None, bf16: str = "auto") -> dict[str, Any]:
     from alda.errors import AldaError
     from alda.runtime import allocator_state, tune_allocator
 
@@ -334,15 +346,20 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
                         f"agent {agent_name!r}")
     tune_allocator()  # as every alda command runs; the release-like baseline does not
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    # bf16 is timed only where it is native or asked for: emulated, one update (and the
+    # bf16 matmul below) take many minutes.
+    time_bf16, bf16_why = bf16_timed(bf16, device)
     buf = _filled_replay(action_dim)
     repeats = 2 if quick else repeats
     results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {},
                                "page_faults_per_update": {}}
     # Every variant starts from the agent's own settings given on the command line.
-    variants = {k: {**(agent_config or {}), **v} for k, v in variants_for(agent_name).items()}
+    variants = {k: {**(agent_config or {}), **v}
+                for k, v in variants_for(agent_name, time_bf16).items()}
+    results["bf16"] = {"timed": time_bf16, "why": bf16_why}
     if tune:  # per-layer memory format, measured here, then timed with the others
         results["layer_tuning"] = {}
-        for precision in ("fp32", "bf16"):
+        for precision in ("fp32", "bf16") if time_bf16 else ("fp32",):
             r = tune_layers(precision, batch_size, action_dim, 3 if quick else 5, device,
                             buf=buf)
             results["layer_tuning"][precision] = r
@@ -367,12 +384,12 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
         results["gflop_per_update"][name] = gflop
         results["gflops_achieved"][name] = gflop / (ms / 1000)
     peak32 = matmul_gflops(torch.float32, device)
-    peak16 = matmul_gflops(torch.bfloat16, device)
-    results["matmul_gflops"] = {"fp32": peak32, "bf16": peak16}
+    results["matmul_gflops"] = {"fp32": peak32}
     # The floor: this update's counted FLOPs (the unique frames only) at matmul speed.
     gflop = results["gflop_per_update"]
     results["floor_ms"] = {"fp32": 1000 * gflop["fp32"] / peak32}
     if "bf16" in gflop:
+        peak16 = results["matmul_gflops"]["bf16"] = matmul_gflops(torch.bfloat16, device)
         results["floor_ms"]["bf16"] = 1000 * gflop["bf16"] / peak16
     ms = results["update_ms"]
     for key, base in (("speedup_vs_straightforward", "fp32_straightforward"),
@@ -420,9 +437,11 @@ def format_table(r: dict[str, Any]) -> str:
             lines.append(f"speed-up over {what}: "
                          + ", ".join(f"{k} {v:.2f}x" for k, v in r[key].items()))
     f, p = r["floor_ms"], r["matmul_gflops"]
-    lines.append(f"floor (counted FLOPs at large-matmul speed, {p['fp32']:.0f} GFLOP/s fp32, "
-                 f"{p['bf16']:.0f} bf16): "
+    lines.append("floor (counted FLOPs at large-matmul speed, "
+                 + ", ".join(f"{v:.0f} GFLOP/s {k}" for k, v in p.items()) + "): "
                  + ", ".join(f"{k} {v:.0f} ms" for k, v in f.items()))
+    if not r["bf16"]["timed"]:
+        lines.append(f"bf16 not timed: {r['bf16']['why']} (--bf16 on times it anyway)")
     lines.append(f"replay: {r['replay_bytes_per_transition']:.0f} bytes per transition")
     lines.append(f"environment ({r['config']['task']}), agent steps/s with the agent's forward:")
     for k, v in r["env"].items():
@@ -449,6 +468,7 @@ def agent_overrides(agent_name: str, items: list[str]) -> dict[str, Any]:
 def main(args: argparse.Namespace) -> int:
     r = run(batch_size=args.batch_size, action_dim=args.action_dim, repeats=args.repeats,
             quick=args.quick, compile_mode=args.compile, tune=args.tune_layers,
-            agent_name=args.agent, agent_config=agent_overrides(args.agent, args.overrides))
+            agent_name=args.agent, agent_config=agent_overrides(args.agent, args.overrides),
+            bf16=args.bf16)
     print(json.dumps(r, indent=2) if args.json else format_table(r))
     return 0

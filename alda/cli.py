@@ -287,6 +287,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--compile", default="off", choices=["off", "default", "reduce-overhead"],
                    help="also time torch.compile'd variants (reduce-overhead: CUDA graphs)")
+    p.add_argument("--bf16", default="auto", choices=["auto", "on", "off"],
+                   help="time bf16 variants: auto (default) only where the CPU or GPU "
+                   "computes bf16 natively (elsewhere it is emulated and takes many "
+                   "minutes), on, or off")
     p.add_argument("--tune-layers", action="store_true",
                    help="first time each conv layer in NCHW and channels-last (fp32, bf16), "
                    "print the agent.channels_last_layers value that suits this machine, "

@@ -62,6 +62,10 @@ class TrainConfig:
         None, "agent steps between evaluations of the suites other than env.train_suite, a "
         "multiple of eval_every (null: every evaluation); step 0 and the last step always "
         "evaluate every suite")
+    suite_eval_every: dict[str, int] = option(
+        {}, "agent steps between evaluations of the suites named here, each a multiple of "
+        "eval_every (e.g. {video_hard: 16000}); a suite not named follows "
+        "shifted_eval_every or eval_every; step 0 and the last step evaluate every suite")
     eval_workers: int = option(0, "evaluation worker processes (0: in this process)")
     eval_video: bool = option(False, "save each evaluation's first episode as mp4")
     checkpoint_every: int = option(50_000, "agent steps between checkpoints (at episode "
@@ -351,6 +355,14 @@ def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
         problems.append(f"train.shifted_eval_every must be a positive multiple of "
                         f"train.eval_every ({t.eval_every}), or null; got "
                         f"{t.shifted_eval_every}")
+    for suite, every in t.suite_eval_every.items():
+        if suite not in t.eval_suites:
+            problems.append(f"train.suite_eval_every names {suite!r}, which is not among "
+                            f"train.eval_suites ({', '.join(t.eval_suites)})")
+        elif isinstance(every, bool) or not isinstance(every, int) or every < 1 \
+                or every % t.eval_every:
+            problems.append(f"train.suite_eval_every.{suite} must be a positive multiple of "
+                            f"train.eval_every ({t.eval_every}), got {every!r}")
     if t.batch_size > t.buffer_capacity:
         problems.append(f"train.batch_size ({t.batch_size}) is larger than "
                         f"train.buffer_capacity ({t.buffer_capacity})")

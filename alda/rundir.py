@@ -26,10 +26,12 @@ from alda.runtime import cpu_model
 # Keys that may change when a run is resumed: they extend or re-schedule the run without
 # changing what has been computed so far.
 RESUME_OVERRIDABLE = ("train.steps", "train.eval_every", "train.shifted_eval_every",
-                      "train.eval_episodes",
+                      "train.suite_eval_every", "train.eval_episodes",
                       "train.eval_workers", "train.eval_video", "train.checkpoint_every",
                       "train.keep_checkpoints", "train.log_every", "train.device",
-                      "train.threads", "train.time_limit_min")
+                      "train.threads", "train.time_limit_min",
+                      # the precision "auto" chose where the run started, on another machine
+                      "agent.precision")
 
 
 def versions() -> dict[str, str]:

@@ -45,6 +45,7 @@ from alda.evaluate import (
     summarize,
     summary_table,
 )
+from alda.fastpath import resolve_precision
 from alda.logger import CSVLog, Progress, TensorBoard, format_duration
 from alda.plots import plot_curves
 from alda.replay import ReplayBuffer
@@ -84,6 +85,22 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def run_precision(cfg: Config, device: torch.device) -> tuple[str, str]:
+    """(fp32 or bf16, why) of the run's representation: the agent's `precision` setting
+    resolved on `device` (alda/fastpath.py), fp32 for agents that have no such switch."""
+    if "precision" not in cfg.agent:
+        return "fp32", f"{cfg.agent_name} has no precision switch"
+    return resolve_precision(cfg.agent["precision"], device)
+
+
+def _read_meta(run_dir: Path) -> dict[str, Any]:
+    try:
+        meta = json.loads((run_dir / "meta.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
 def episode_seed(seed: int, episode: int) -> int:
     return seed * 100_003 + episode
 
@@ -101,21 +118,27 @@ class Schedule:
     checkpoint_every: int
     time_limit_min: float
     shifted_eval_every: int | None = None
+    suite_eval_every: dict[str, int] = field(default_factory=dict)
 
     @classmethod
     def from_config(cls, t: Any) -> Schedule:
         seed_updates = t.seed_updates if t.seed_updates is not None else t.seed_steps
         return cls(t.steps, t.seed_steps, seed_updates, t.eval_every, t.eval_episodes > 0,
-                   t.log_every, t.checkpoint_every, t.time_limit_min, t.shifted_eval_every)
+                   t.log_every, t.checkpoint_every, t.time_limit_min, t.shifted_eval_every,
+                   dict(t.suite_eval_every))
 
     def suites_due(self, step: int, suites: list[str], train_suite: str) -> list[str]:
-        """The suites a scheduled evaluation at `step` covers: the shifted ones only every
-        shifted_eval_every steps (and at step 0), so that a CPU run spends its minutes on
-        updates; the run's last step evaluates every suite whatever this says."""
-        every = self.shifted_eval_every
-        if every is None or step % every == 0:
-            return list(suites)
-        return [s for s in suites if s == train_suite]
+        """The suites a scheduled evaluation at `step` covers: each suite every
+        suite_eval_every[suite] steps, the other shifted ones every shifted_eval_every
+        steps (the training suite at every evaluation), all at step 0, so that a CPU run
+        spends its minutes on updates; the run's last step evaluates every suite whatever
+        this says."""
+        def every(suite: str) -> int | None:
+            if suite in self.suite_eval_every:
+                return self.suite_eval_every[suite]
+            return None if suite == train_suite else self.shifted_eval_every
+
+        return [s for s in suites if every(s) is None or step % every(s) == 0]
 
     def seeding(self, step: int) -> bool:
         return step < self.seed_steps
@@ -274,6 +297,19 @@ class Trainer:
         self.agent = make(cfg.agent_name, obs_shape, self.action_dim, cfg.agent)
         self.agent.check_episode_length(self.env.max_agent_steps)
         self.agent.to(self.device)
+        self.precision, why = run_precision(cfg, self.device)
+        pretrain = self.agent.pretrain_length(
+            t.seed_updates if t.seed_updates is not None else t.seed_steps, t.seed_steps)
+        if resume:
+            started = _read_meta(self.run_dir).get("precision", self.precision)
+            if started != self.precision:
+                print(f"alda: warning: this run started in {started} and continues in "
+                      f"{self.precision} on this machine ({why}); resume with agent.precision="
+                      f"{started} to keep it", flush=True)
+        if not quiet:
+            print(f"alda: precision {self.precision} ({why}); {self.agent.name}'s "
+                  f"pre-training phase: {pretrain} updates after {t.seed_steps} "
+                  "random-action steps", flush=True)
         capacity = min(t.buffer_capacity, t.steps + t.steps // 10 + 10)
         self.replay = ReplayBuffer(capacity, (3, *obs_shape[1:]), self.action_dim,
                                    cfg.env.frame_stack, seed=t.seed, batch_size=t.batch_size)
@@ -295,7 +331,9 @@ class Trainer:
                        t.keep_checkpoints, t.save_buffer,
                        int(interval * self.replay.bytes_per_transition()))
             write_metadata(self.run_dir, cfg, self.device,
-                           {"allocator": allocator_state()})  # speed only: same results
+                           {"allocator": allocator_state(),  # speed only: same results
+                            "precision": self.precision, "precision_reason": why,
+                            "pretrain_updates": pretrain})
         self.log = TrainLog(self.run_dir, t.steps, self.state.step, quiet)
         if resume:
             s = self.state
@@ -473,7 +511,8 @@ class Trainer:
         """The agent's pre-training phase, at the step the seed phase ends, before that
         step's environment step. Logged on its own, stoppable after any update (the
         checkpoint records how far it got). Returns False when stopped."""
-        s, total = self.state, self.agent.pretrain_length(self.schedule.seed_updates)
+        s, total = self.state, self.agent.pretrain_length(self.schedule.seed_updates,
+                                                          self.schedule.seed_steps)
         s.pending_action = [float(a) for a in action]
         t0, first, recent = time.time(), s.pretrain_done, s.pretrain_window
         while s.pretrain_done < total:

@@ -210,8 +210,13 @@ def test_sac_ae_autoencoder_losses_and_what_trains_what():
 
     torch.manual_seed(0)
     agent = make("sac_ae", OBS, 2, {"hidden_dim": 32})
-    assert agent.encoder.fc.out_features == 50 and agent.encoder.side == 25
-    assert isinstance(agent.critic_projection, torch.nn.Identity)
+    assert agent.encoder.side == 25 and agent.encoder.out_dim == 32 * 25 * 25
+    # Each head has its own readout (Linear + LayerNorm + tanh to 50) of the shared convs.
+    for readout in (agent.critic_projection, agent.actor_projection):
+        assert readout.net[0].in_features == 32 * 25 * 25
+        assert readout.net[0].out_features == 50
+    assert agent.actor_projection.net[0].weight.data_ptr() != \
+        agent.critic_projection.net[0].weight.data_ptr()
     batch = random_batch()
     assert agent.decoder(agent.feature(batch.obs)).shape == batch.obs.shape
     loss, m = agent.reconstruction_loss(batch)
@@ -220,11 +225,28 @@ def test_sac_ae_autoencoder_losses_and_what_trains_what():
                                                   rel=1e-5)
     assert loss.item() == pytest.approx(m["reconstruction_mse"].item()
                                         + 1e-6 * m["latent_l2"].item(), rel=1e-6)
-    assert trained_by(agent, loss) == {"encoder", "decoder"}
+    # The autoencoder trains the convs, the critic's readout and the decoder.
+    assert trained_by(agent, loss) == {"encoder", "critic_projection", "decoder"}
     c_loss, _ = agent.critic_loss(batch, agent.encode(batch))
-    assert trained_by(agent, c_loss) == {"encoder", "critic"}  # critic gradient in
+    assert trained_by(agent, c_loss) == {"encoder", "critic_projection", "critic"}
     a_loss, _, _ = agent.actor_loss(agent.encode(batch))
-    assert trained_by(agent, a_loss) == {"actor"}  # the actor reads detached features
+    # The actor's loss trains its own readout and MLP, never the shared convolutions.
+    assert trained_by(agent, a_loss) == {"actor", "actor_projection"}
+    owned = {id(p) for g in agent.actor_optimizer.param_groups for p in g["params"]}
+    assert {id(p) for p in agent.actor_projection.parameters()} <= owned
+    assert not owned & {id(p) for p in agent.encoder.parameters()}
+    enc = {id(p) for g in agent.encoder_optimizer.param_groups for p in g["params"]}
+    assert enc == {id(p) for m in (agent.encoder, agent.critic_projection)
+                   for p in m.parameters()}
+    # An actor step moves the actor's readout and leaves the convolutions as they were.
+    convs = [p.detach().clone() for p in agent.encoder.parameters()]
+    readout = [p.detach().clone() for p in agent.actor_projection.parameters()]
+    agent.actor_optimizer.zero_grad(set_to_none=True)
+    agent.actor_loss(agent.encode(batch))[0].backward()
+    agent.actor_optimizer.step()
+    assert all(torch.equal(a, b) for a, b in zip(convs, agent.encoder.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(readout,
+                                                     agent.actor_projection.parameters()))
     assert agent.decoder_optimizer.param_groups[0]["weight_decay"] == pytest.approx(1e-7)
     assert agent.encoder_optimizer.param_groups[0]["weight_decay"] == 0
     m = agent.update_batch(batch, 0)

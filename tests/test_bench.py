@@ -52,3 +52,19 @@ def test_release_like_variant_runs_the_same_update_in_a_default_allocator_proces
     # FLOPs of the same computation here: same update, another process.
     assert out["release"][0] > 0
     assert out["release"][1] == out["straightforward"][1]
+
+
+def test_bf16_is_timed_only_where_native_or_asked(monkeypatch):
+    import alda.fastpath as fastpath
+    from alda.bench import bf16_timed, variants_for
+
+    cpu = torch.device("cpu")
+    monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ())  # emulated bf16
+    timed, why = bf16_timed("auto", cpu)
+    assert not timed and "no native bfloat16" in why
+    assert bf16_timed("on", cpu) == (True, "--bf16 on")
+    assert "bf16" not in variants_for("alda", bf16=timed)
+    monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ("avx512_bf16",))
+    assert bf16_timed("auto", cpu)[0] and not bf16_timed("off", cpu)[0]
+    assert variants_for("alda", bf16=True)["bf16"] == {"precision": "bf16"}
+    assert "bf16" not in variants_for("sac_ae", bf16=True)  # no precision switch

@@ -40,6 +40,11 @@ def test_overrides_dotted_and_bare():
     (["env.train_suite=colour_easy"], "env.train_suite: unknown suite 'colour_easy'"),
     (["eval_every=2000", "shifted_eval_every=3000"],
      "train.shifted_eval_every must be a positive multiple of train.eval_every"),
+    (["eval_every=2000", "eval_suites=[train,color_hard]",
+      "suite_eval_every={color_hard: 3000}"],
+     "train.suite_eval_every.color_hard must be a positive multiple of train.eval_every"),
+    (["eval_suites=[train,color_hard]", "suite_eval_every={video_hard: 1000}"],
+     "train.suite_eval_every names 'video_hard', which is not among train.eval_suites"),
     # An ALDA-only key given to another agent: one error listing that agent's keys.
     (["agent_name=sac", "agent.beta=10"], "unknown config key 'agent.beta'"),
     (["agent_name=sac", "beta=10"], "unknown config key 'beta'"),

@@ -16,7 +16,7 @@ import torch
 from alda.checkpoint import load_checkpoint
 from alda.cli import main
 from alda.errors import AldaError
-from alda.train import DivergenceError, Trainer, make_config
+from alda.train import DivergenceError, Schedule, Trainer, make_config
 
 # 40 agent steps per episode (action repeat 25), 32x32 frames, small heads: seconds a run.
 TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
@@ -255,6 +255,47 @@ def test_shifted_suites_are_evaluated_on_their_own_schedule_and_at_the_last_step
              if r["policy"] == "agent"]
     assert evals == [(0, "train"), (0, "color_hard"), (40, "train"), (80, "train"),
                      (80, "color_hard"), (100, "train"), (100, "color_hard")]
+
+
+def test_each_suite_named_in_suite_eval_every_follows_its_own_interval():
+    """The comparison's schedule: `train` every 2,000 steps, color_hard every 4,000
+    (shifted_eval_every), video_hard every 16,000 (suite_eval_every), all at step 0."""
+    sched = Schedule(steps=16000, seed_steps=1000, seed_updates=50, eval_every=2000,
+                     evaluate=True, log_every=250, checkpoint_every=2000, time_limit_min=0,
+                     shifted_eval_every=4000, suite_eval_every={"video_hard": 16000})
+    suites = ["train", "color_hard", "video_hard"]
+    due = {step: sched.suites_due(step, suites, "train") for step in range(0, 16001, 2000)}
+    assert due[0] == due[16000] == suites
+    assert due[2000] == due[6000] == due[14000] == ["train"]
+    assert due[4000] == due[8000] == due[12000] == ["train", "color_hard"]
+    # Without shifted_eval_every, an unnamed shifted suite is evaluated every time.
+    sched.shifted_eval_every = None
+    assert sched.suites_due(2000, suites, "train") == ["train", "color_hard"]
+
+
+def test_meta_records_the_precision_auto_chose_and_why(tmp_path, monkeypatch):
+    import alda.fastpath as fastpath
+
+    monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ())  # a CPU without bf16
+    cfg = tiny("train.steps=30", "train.eval_episodes=0", "agent.precision=auto")
+    trainer = Trainer(cfg, tmp_path / "run", quiet=True)
+    meta = json.loads((tmp_path / "run" / "meta.json").read_text())
+    assert trainer.precision == meta["precision"] == "fp32"
+    assert "no native bfloat16" in meta["precision_reason"]
+    assert trainer.agent.fast.precision(torch.device("cpu")) == "fp32"
+    trainer.evaluator.close()
+    monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ("amx_bf16",))
+    trainer = Trainer(cfg, tmp_path / "run2", quiet=True)
+    meta = json.loads((tmp_path / "run2" / "meta.json").read_text())
+    assert meta["precision"] == "bf16" and "amx_bf16" in meta["precision_reason"]
+    assert trainer.agent.fast.precision(torch.device("cpu")) == "bf16"
+    trainer.evaluator.close()
+    # An agent without a precision switch records fp32 and says why.
+    other = Trainer(tiny("agent_name=sac_ae", "train.steps=30", "train.eval_episodes=0",
+                         "agent.hidden_dim=16"), tmp_path / "run3", quiet=True)
+    meta = json.loads((tmp_path / "run3" / "meta.json").read_text())
+    assert meta["precision"] == "fp32" and "no precision switch" in meta["precision_reason"]
+    other.evaluator.close()
 
 
 def test_an_extended_run_keeps_its_last_evaluation_and_evaluates_on_schedule(tmp_path):

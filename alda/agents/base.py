@@ -70,9 +70,10 @@ class Agent(nn.Module, abc.ABC):
         """One gradient update at agent step `step`, on data the agent samples from
         `replay` (transitions, sequences, several views...); returns scalar metrics."""
 
-    def pretrain_length(self, seed_updates: int) -> int:
-        """Updates of the pre-training phase that runs once when the seed phase ends.
-        Default: the seed-update burst, `train.seed_updates` ordinary updates."""
+    def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
+        """Updates of the pre-training phase that runs once when the seed phase ends
+        (`seed_steps` random-action steps in the replay). Default: the seed-update burst,
+        `train.seed_updates` ordinary updates."""
         return seed_updates
 
     def pretrain_checkpoint_every(self) -> int:

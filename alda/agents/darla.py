@@ -99,7 +99,10 @@ class DARLAConfig(SACConfig):
     vae_hidden: int = option(256, "width of the beta-VAE's fully connected layer")
     vae_lr: float = option(1e-4, "Adam learning rate of the beta-VAE")
     vae_batch_size: int = option(64, "frames per beta-VAE update")
-    vae_updates: int = option(50_000, "beta-VAE updates of stage 1")
+    vae_updates: int | None = option(
+        None, "beta-VAE updates of stage 1 (null: 64 passes over the seed phase's frames, "
+        "train.seed_steps x 64 / vae_batch_size, the ratio of the paper-scale preset's "
+        "50,000 updates on 50,000 frames)")
     vae_checkpoint_every: int = option(5_000, "stage-1 updates between checkpoints (0: "
                                        "only when stopped)")
     vae_from: str | None = option(None, "a DARLA checkpoint whose beta-VAE to use: stage 1 "
@@ -109,7 +112,7 @@ class DARLAConfig(SACConfig):
         super().validate()
         if min(self.latent_dim, self.vae_hidden, self.vae_batch_size) < 1:
             raise ValueError("agent.latent_dim, vae_hidden and vae_batch_size must be >= 1")
-        if self.beta < 0 or self.vae_updates < 0 or self.vae_checkpoint_every < 0:
+        if self.beta < 0 or (self.vae_updates or 0) < 0 or self.vae_checkpoint_every < 0:
             raise ValueError("agent.beta, vae_updates and vae_checkpoint_every must be >= 0")
         if self.vae_updates == 0 and not self.vae_from:
             raise ValueError("DARLA's stage 2 needs a stage-1 beta-VAE: give "
@@ -146,8 +149,8 @@ class DARLA(SAC):
         return {**self.sac_optimizers(), "vae": self.vae_optimizer}
 
     # ---------------------------------------------------------------- stage 1
-    def pretrain_length(self, seed_updates: int) -> int:
-        return self.config.vae_updates
+    def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
+        return stage_one_updates(self.config, seed_steps)
 
     def pretrain_checkpoint_every(self) -> int:
         return self.config.vae_checkpoint_every
@@ -186,6 +189,19 @@ class DARLA(SAC):
                                       else batch.obs)
 
 
+STAGE_ONE_PASSES = 64  # the paper-scale preset: 50,000 updates of 64 on 50,000 frames
+
+
+def stage_one_updates(config: DARLAConfig, seed_steps: int) -> int:
+    """Stage 1's beta-VAE updates: `vae_updates`, or where it is null, 64 passes over the
+    seed phase's `seed_steps` frames, so that stage 1 follows the run's budget."""
+    if config.vae_from:
+        return 0
+    if config.vae_updates is not None:
+        return config.vae_updates
+    return max(1, -(-seed_steps * STAGE_ONE_PASSES // config.vae_batch_size))
+
+
 def stage_one_model(path: str) -> dict[str, torch.Tensor]:
     """The beta-VAE weights of a DARLA checkpoint (stage 1 done), for `vae_from`."""
     from alda.checkpoint import load_checkpoint
@@ -194,14 +210,18 @@ def stage_one_model(path: str) -> dict[str, torch.Tensor]:
     if state.get("agent_name") != "darla":
         raise AldaError(f"agent.vae_from={path} is a checkpoint of "
                         f"{state.get('agent_name')!r}, not of a DARLA run")
-    if state.get("pretrain_done", 0) < state["config"]["agent"].get("vae_updates", 0) or \
-            state.get("step", 0) < state["config"]["train"]["seed_steps"]:
+    agent_cfg, seed_steps = state["config"]["agent"], state["config"]["train"]["seed_steps"]
+    needed = agent_cfg.get("vae_updates")
+    if needed is None:  # the budget's default (stage_one_updates)
+        batch = agent_cfg.get("vae_batch_size", DARLAConfig.vae_batch_size)
+        needed = max(1, -(-seed_steps * STAGE_ONE_PASSES // batch))
+    if state.get("pretrain_done", 0) < needed or state.get("step", 0) < seed_steps:
         raise AldaError(f"agent.vae_from={path} was written before its stage 1 ended "
-                        f"({state.get('pretrain_done', 0)} of "
-                        f"{state['config']['agent'].get('vae_updates')} beta-VAE updates)")
+                        f"({state.get('pretrain_done', 0)} of {needed} beta-VAE updates)")
     prefix = "vae."
     return {k[len(prefix):]: v for k, v in state["agent"]["networks"].items()
             if k.startswith(prefix)}
 
 
-__all__ = ["BetaVAE", "DARLA", "DARLAConfig", "beta_vae_loss", "kl_to_standard_normal"]
+__all__ = ["BetaVAE", "DARLA", "DARLAConfig", "beta_vae_loss", "kl_to_standard_normal",
+           "stage_one_updates"]

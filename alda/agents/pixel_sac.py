@@ -23,8 +23,9 @@ from alda.replay import Batch
 @dataclass
 class PixelSACConfig(SACConfig):
     num_latents: int = option(12, "encoder outputs per frame (as ALDA's latents)")
-    precision: Literal["fp32", "bf16"] = option("fp32", "encoder precision (bf16: bfloat16 "
-                                                "autocast)")
+    precision: Literal["fp32", "bf16", "auto"] = option(
+        "fp32", "encoder precision (bf16: bfloat16 autocast; auto: bf16 where the CPU or "
+        "GPU computes it natively, else fp32)")
     compile: Literal["off", "default", "reduce-overhead"] = option(
         "off", "torch.compile of the encoder in updates")
 

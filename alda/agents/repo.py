@@ -209,7 +209,7 @@ class RePo(Agent):
         return {"model": self.model_optimizer, "actor": self.actor_optimizer,
                 "value": self.value_optimizer, "beta": self.beta_optimizer}
 
-    def pretrain_length(self, seed_updates: int) -> int:
+    def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
         return 0  # the first burst comes at the seed phase's end, on the schedule
 
     def check_episode_length(self, agent_steps: int) -> None:

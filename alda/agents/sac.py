@@ -94,18 +94,20 @@ class SAC(Agent):
 
     def build_sac(self, init: Iterable[nn.Module] = (),
                   critic_trains: Iterable[nn.Parameter] = (),
-                  feature_dim: int | None = None, projections: bool = True) -> None:
+                  feature_dim: int | None = None, projections: bool = True,
+                  projection_dim: int | None = None) -> None:
         """Heads, temperature, target critic and SAC's optimisers.
 
         `init`: the representation's modules, initialised (orthogonal Linear,
         delta-orthogonal convolutions) before the heads, in this order. `critic_trains`:
         the representation's parameters that the critic's loss trains. `feature_dim`: the
         width of what `embed` returns (default: embedding_size), which the projections
-        map to embedding_size. `projections=False`: the heads read the embedding as it is
-        (for representations that end in their own normalisation, as SAC+AE's)."""
+        map to embedding_size (or `projection_dim`, for agents whose source names that
+        width otherwise). `projections=False`: the heads read the embedding as it is (for
+        representations that end in their own normalisation)."""
         c = self.config
         if projections:
-            e = c.embedding_size
+            e = projection_dim or c.embedding_size
             self.actor_projection: nn.Module = Projection(e, feature_dim)
             self.critic_projection: nn.Module = Projection(e, feature_dim)
         else:

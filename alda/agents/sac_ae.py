@@ -2,13 +2,16 @@
 Learning from Images"), the paper's first baseline, on the shared SAC core.
 
 A deterministic autoencoder on the whole frame stack: four 3x3 convolutions of 32
-filters (the first with stride 2) and a Linear to a 50-wide feature with LayerNorm and
-tanh; a mirrored decoder reconstructs the stack. Its losses: the critic's loss trains
-the encoder; the reconstruction MSE of the (5-bit, dequantised) stack plus an L2 penalty
-on the feature trains encoder and decoder, with weight decay on the decoder; the actor
-reads the detached feature. Sources: the paper and its release
-(`denisyarats/pytorch_sac_ae`, train.py defaults), at 64x64 instead of 84x84.
-The feature goes to the actor and critic MLPs directly (no extra projection), as there.
+filters (the first with stride 2), shared by actor and critic, each head with its own
+readout of the convolutional features (Linear to a 50-wide feature, LayerNorm, tanh); a
+mirrored decoder reconstructs the stack from the critic's feature. Its losses: the
+critic's loss trains the convolutions and the critic's readout; the reconstruction MSE of
+the (5-bit, dequantised) stack plus an L2 penalty on the critic's feature trains the
+convolutions, the critic's readout and the decoder, with weight decay on the decoder; the
+actor's loss trains the actor's readout and MLP only (the convolutional features reach it
+detached). Sources: the paper and its release (`denisyarats/pytorch_sac_ae`: train.py
+defaults; sac_ae.py, where the actor's encoder copies the critic's conv weights and
+detaches its conv output), at 64x64 instead of 84x84.
 """
 
 from __future__ import annotations
@@ -27,21 +30,21 @@ from alda.replay import Batch
 
 
 class PixelEncoder(nn.Module):
-    """SAC+AE's encoder: (9, H, W) in [0, 1] -> a `feature_dim` feature in [-1, 1]."""
+    """SAC+AE's shared convolutions: (9, H, W) in [0, 1] -> flattened conv features; each
+    head reads them through its own readout (`alda.networks.Projection`: Linear,
+    LayerNorm, tanh, as the release's encoder fc, ln and tanh)."""
 
-    def __init__(self, channels: int, image_size: int, feature_dim: int = 50,
-                 filters: int = 32, layers: int = 4):
+    def __init__(self, channels: int, image_size: int, filters: int = 32, layers: int = 4):
         super().__init__()
         convs: list[nn.Module] = [nn.Conv2d(channels, filters, 3, stride=2), nn.ReLU()]
         for _ in range(layers - 1):
             convs += [nn.Conv2d(filters, filters, 3, stride=1), nn.ReLU()]
         self.convs = nn.Sequential(*convs)
         self.side = (image_size - 3) // 2 + 1 - 2 * (layers - 1)
-        self.fc = nn.Linear(filters * self.side * self.side, feature_dim)
-        self.norm = nn.LayerNorm(feature_dim)
+        self.out_dim = filters * self.side * self.side
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.norm(self.fc(self.convs(x).flatten(1))))
+        return self.convs(x).flatten(1)
 
 
 class PixelDecoder(nn.Module):
@@ -74,7 +77,8 @@ def dequantised_target(obs: torch.Tensor, bits: int = 5) -> torch.Tensor:
 @dataclass
 class SACAEConfig(SACConfig):
     # Source of every value: denisyarats/pytorch_sac_ae, train.py defaults.
-    feature_dim: int = option(50, "width of the encoder's feature (encoder_feature_dim)")
+    feature_dim: int = option(50, "width of each head's readout of the conv features "
+                              "(encoder_feature_dim)")
     num_filters: int = option(32, "filters of each conv layer")
     num_layers: int = option(4, "conv layers of the encoder and decoder")
     encoder_lr: float = option(1e-3, "Adam learning rate of the encoder in the AE update")
@@ -103,18 +107,21 @@ class SACAE(SAC):
         super().__init__(obs_shape, action_dim, config)
         c = config
         channels, size = obs_shape[0], obs_shape[-1]
-        self.encoder = PixelEncoder(channels, size, c.feature_dim, c.num_filters, c.num_layers)
+        self.encoder = PixelEncoder(channels, size, c.num_filters, c.num_layers)
         self.decoder = PixelDecoder(channels, self.encoder.side, c.feature_dim, c.num_filters,
                                     c.num_layers)
-        # The critic's loss trains the encoder (SAC+AE ties the actor's conv weights to
-        # the critic's and detaches them for the actor: here the actor reads the
-        # detached feature of the one encoder).
+        # The convolutions are shared, the readouts are per head (critic_projection,
+        # actor_projection: Linear + LayerNorm + tanh to feature_dim); the critic's loss
+        # trains the convolutions and the core gives the actor's readout to its optimiser.
         self.build_sac(init=(self.encoder, self.decoder),
-                       critic_trains=self.encoder.parameters(), feature_dim=c.feature_dim,
-                       projections=False)
+                       critic_trains=self.encoder.parameters(), feature_dim=self.encoder.out_dim,
+                       projection_dim=c.feature_dim)
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
-        self.encoder_optimizer = fused_optimizer(torch.optim.Adam, self.encoder.parameters(),
-                                                 lr=c.encoder_lr)
+        # The autoencoder trains the convolutions and the critic's readout (the release's
+        # critic.encoder), the decoder on its own.
+        self.encoder_optimizer = fused_optimizer(
+            torch.optim.Adam, [*self.encoder.parameters(),
+                               *self.critic_projection.parameters()], lr=c.encoder_lr)
         self.decoder_optimizer = fused_optimizer(torch.optim.AdamW, self.decoder.parameters(),
                                                  lr=c.decoder_lr,
                                                  weight_decay=c.decoder_weight_decay)
@@ -123,26 +130,32 @@ class SACAE(SAC):
         return {**self.sac_optimizers(), "encoder": self.encoder_optimizer,
                 "decoder": self.decoder_optimizer}
 
-    def feature(self, obs: torch.Tensor, target: bool = False) -> torch.Tensor:
+    def conv_features(self, obs: torch.Tensor, target: bool = False) -> torch.Tensor:
         encoder = self.encoder_target if target else self.encoder
         return encoder(obs.float() / 255.0)
 
+    def feature(self, obs: torch.Tensor, target: bool = False) -> torch.Tensor:
+        """The critic's 50-wide feature: what the decoder reconstructs from."""
+        readout = self.critic_projection_target if target else self.critic_projection
+        return readout(self.conv_features(obs, target))
+
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.feature(obs)
+        return self.conv_features(obs)
 
     def encode_stack(self, obs: torch.Tensor, target: bool = False,
                      compiled: bool = True) -> torch.Tensor:
-        """uint8 stacks (B, 3k, H, W) -> the stack's latent, (B, 1, feature_dim): what
-        `alda analyze` scores against the state."""
+        """uint8 stacks (B, 3k, H, W) -> the stack's latent, the critic's feature,
+        (B, 1, feature_dim): what `alda analyze` scores against the state."""
         return self.feature(obs, target)[:, None]
 
     def embed(self, batch: Batch, role: str) -> torch.Tensor:
+        """The shared convolutional features; the core applies each head's readout."""
         if role == "target":
-            return self.feature(batch.next_obs, target=True)
-        if role == "actor":  # the core detaches it
+            return self.conv_features(batch.next_obs, target=True)
+        if role == "actor":  # the core detaches it: the actor trains its readout only
             with torch.no_grad():
-                return self.feature(batch.obs)
-        return self.feature(batch.next_obs if role == "next" else batch.obs)
+                return self.conv_features(batch.obs)
+        return self.conv_features(batch.next_obs if role == "next" else batch.obs)
 
     def representation_targets(self) -> list[tuple[nn.Module, nn.Module]]:
         return [(self.encoder, self.encoder_target)]

@@ -72,8 +72,9 @@ class ALDAConfig(SACConfig):
     # Speed switches (same mathematics; alda/fastpath.py, docs/benchmarks.md)
     reuse_encoder_pass: bool = option(True, "one online encoder pass serves every loss "
                                       "(false: the release's separate passes, same numbers)")
-    precision: Literal["fp32", "bf16"] = option("fp32", "encoder/decoder precision "
-                                                "(bf16: bfloat16 autocast)")
+    precision: Literal["fp32", "bf16", "auto"] = option(
+        "fp32", "encoder/decoder precision (bf16: bfloat16 autocast; auto: bf16 where the "
+        "CPU or GPU computes it natively, else fp32)")
     channels_last_layers: list[str] = option([], "conv layers run in NHWC inside the NCHW "
                                              "stacks (alda bench --tune-layers says which)")
     compile: Literal["off", "default", "reduce-overhead"] = option(

@@ -19,8 +19,10 @@
 #   wall-clock (summed over resumes), then the last step is evaluated on every suite and
 #   checkpointed; the previous runs took 2-3 minutes for that, so the run ends inside 120
 #   minutes whatever the VM's speed; steps is only a ceiling.
-# - bf16 encoder/decoder and torch.compile: the fastest CPU switches (docs/benchmarks.md),
-#   1.73x the fp32 eager pace at the same time on the same machine.
+# - precision auto and torch.compile: bf16 encoder/decoder where the CPU computes bf16
+#   natively (AVX512-BF16 or AMX, as the Xeon these runs used: 1.73x the fp32 eager pace
+#   with compile, docs/benchmarks.md), fp32 elsewhere (a CPU without them emulates bf16,
+#   28x slower than fp32 on an AVX2 AMD EPYC); the log and meta.json say which it took.
 # The earlier presets of this experiment are kept with their results in docs/results/.
 agent_name: alda
 env:
@@ -41,5 +43,5 @@ train:
   seed: 1
   time_limit_min: 114
 agent:
-  precision: bf16
+  precision: auto
   compile: default

@@ -27,4 +27,4 @@ train:
   seed: 1
   time_limit_min: 112
 agent:
-  precision: bf16
+  precision: auto  # bf16 where the CPU has it natively (as the Xeon of these runs), else fp32

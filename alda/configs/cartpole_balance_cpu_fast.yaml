@@ -25,4 +25,4 @@ train:
   log_every: 250
   seed: 1
 agent:
-  precision: bf16
+  precision: auto  # bf16 where the CPU has it natively (as the Xeon of these runs), else fp32

@@ -29,7 +29,7 @@ agent:
   vae_hidden: 256       # beta-VAE paper's image network
   vae_lr: 0.0001        # beta-VAE paper: Adam 1e-4
   vae_batch_size: 64    # beta-VAE paper: batch 64
-  vae_updates: 50000    # stage 1: one pass's worth of batches over 64x the frames
+  vae_updates: null     # stage 1 follows the seed phase: 64 passes over its frames (here 50,000 updates of 64)
   vae_checkpoint_every: 5000
   embedding_size: 256   # ALDA's history-encoder width: the heads' input as ALDA's
   critic_lr: 0.001      # release: actor/critic Adam 1e-3
