@@ -1,20 +1,18 @@
-# Appendix "SVEA (color easy)": SVEA with its Places365 overlay against SVEA that sees
-# color_easy instead, walker-walk, 5 seeds; ALDA's walker-walk runs of sweeps/main.yaml
-# are the third curve (alda report runs/main runs/svea_color_easy --by env.train_suite).
-# The paper uses color_easy as SVEA's augmentation; here SVEA (color easy) collects its
-# training episodes in color_easy (env.train_suite), with its overlay augmentation as
-# usual: the nearest this harness has; say so when reporting.
-#   PLACES365_DIR=/data/places365 alda sweep sweeps/svea_color_easy.yaml --out runs/svea_ce
+# Appendix "SVEA (color easy)": SVEA trained directly in color_easy as its (weaker) data
+# augmentation, instead of the Places365 overlay: agent.augmentation=none (the random
+# shift only, no augmented view) with env.train_suite=color_easy, walker-walk, 5 seeds.
+# The other two curves of the figure come from sweeps/main.yaml's walker-walk runs: SVEA
+# with its overlay, and ALDA:
+#   alda sweep sweeps/svea_color_easy.yaml --out runs/svea_ce
+#   alda report runs/main runs/svea_ce --by env.train_suite
 name: svea_color_easy
 preset: svea_walker_walk
 tasks: [walker-walk]
 agents: [svea]
 seeds: [1, 2, 3, 4, 5]
-grid:
-  env.train_suite: [train, color_easy]
-agent_settings:
-  svea:
-    agent.overlay_images: ${PLACES365_DIR}
+settings:
+  env.train_suite: color_easy
+  agent.augmentation: none
 resources:
   cpus: 4
   gpus: 0.5

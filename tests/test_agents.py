@@ -281,6 +281,19 @@ def test_svea_trains_the_critic_on_two_views_with_one_clean_target():
     assert np.isfinite(list(m.values())).all()
 
 
+def test_svea_without_augmentation_trains_on_the_shifted_clean_view_only():
+    """SVEA (color easy): agent.augmentation=none, no augmented view, no image folder."""
+    torch.manual_seed(0)
+    agent = make("svea", OBS, 2, {"hidden_dim": 32, "augmentation": "none"})
+    batch = random_batch()
+    views = agent.encode(batch)
+    assert views.augmented is None and agent.overlay is None
+    loss, m = agent.critic_loss(batch, views)
+    assert "critic_loss_augmented" not in m
+    assert loss.item() == pytest.approx(1.0 * m["critic_loss_clean"].item(), rel=1e-6)
+    assert np.isfinite(list(agent.update_batch(batch, 0).values())).all()
+
+
 def test_svea_overlay_without_images_names_the_two_ways_out():
     from alda.errors import AldaError
 

@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from alda.augmentations import Overlay, random_conv
+from alda.augmentations import Overlay, random_conv, random_resized_crop
 from alda.errors import AldaError
 
 
@@ -31,7 +31,7 @@ def test_overlay_blends_half_and_half_with_a_folder_image(tmp_path):
     for i, colour in enumerate([(200, 0, 0), (0, 100, 50)]):
         Image.new("RGB", (20, 20), colour).save(tmp_path / f"img{i}.png")
     overlay = Overlay(tmp_path, image_size=8, seed=0)
-    assert overlay.images.shape == (2, 3, 8, 8)
+    assert overlay.images.shape == (2, 3, 16, 16)  # kept at twice the size, to crop
     obs = torch.full((4, 9, 8, 8), 100, dtype=torch.uint8)
     out = overlay(obs)
     for stack in out:
@@ -47,3 +47,37 @@ def test_overlay_without_images_says_what_to_do(tmp_path):
         Overlay(tmp_path / "missing", image_size=8)
     with pytest.raises(AldaError, match="no .jpg/.png images"):
         Overlay(tmp_path, image_size=8)
+
+
+def test_random_resized_crop_of_the_whole_image_is_the_image():
+    img = torch.randint(0, 256, (2, 3, 16, 16), dtype=torch.uint8)
+    out = random_resized_crop(img, 16, scale=(1.0, 1.0), ratio=(1.0, 1.0))
+    assert torch.allclose(out, img.float(), atol=1e-3)
+
+
+def test_random_resized_crop_draws_crops_of_the_given_area():
+    # Pixel value = 10 * column: a crop's columns are read back from its values.
+    cols = (torch.arange(20) * 10).float()
+    img = cols.expand(1, 3, 20, 20).to(torch.uint8).repeat(200, 1, 1, 1)
+    g = torch.Generator().manual_seed(0)
+    out = random_resized_crop(img, 8, g)
+    assert out.shape == (200, 3, 8, 8) and out.min() >= 0 and out.max() <= 190
+    spans = (out[:, 0, 0, -1] - out[:, 0, 0, 0]) / 10 + 1  # about the crop's width
+    assert spans.min() >= 3 and spans.max() <= 20.5
+    assert (spans < 10).any() and (spans > 14).any()  # small and large crops both drawn
+    # The same generator seed draws the same crops.
+    again = random_resized_crop(img, 8, torch.Generator().manual_seed(0))
+    assert torch.equal(out, again)
+
+
+def test_overlay_flips_about_half_of_its_draws(tmp_path):
+    from PIL import Image
+
+    left_dark = np.zeros((32, 32, 3), dtype=np.uint8)
+    left_dark[:, 16:] = 255
+    Image.fromarray(left_dark).save(tmp_path / "half.png")
+    overlay = Overlay(tmp_path, image_size=16, seed=0, source_size=32)
+    imgs = overlay.draw(400)
+    left, right = imgs[:, 0, :, 0].mean(1), imgs[:, 0, :, -1].mean(1)
+    kept, flipped = int((left < right - 50).sum()), int((left > right + 50).sum())
+    assert kept > 40 and flipped > 40 and abs(kept - flipped) < 0.5 * (kept + flipped)

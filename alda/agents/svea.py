@@ -10,7 +10,11 @@ Architecture (the benchmark's): a shared CNN of 11 3x3 convolutions of 32 filter
 first with stride 2) with ReLU, trained by the critic; per head a projection
 Linear + LayerNorm + Tanh to 100. Every sampled stack is randomly shifted by up to 4 pixels
 (the benchmark's `random_shift`); the augmented view is `overlay` (images from a folder,
-the paper uses Places365) or `conv` (random convolution, no data needed).
+the paper uses Places365, each randomly cropped, resized and flipped per batch as the
+benchmark's loader does) or `conv` (random convolution, no data needed). With `none`
+there is no augmented view, only the random shift: the paper's "SVEA (color easy)",
+which trains on `env.train_suite=color_easy` as its weaker augmentation instead of the
+overlay (the critic's loss is then (alpha + beta) times the clean view's).
 """
 
 from __future__ import annotations
@@ -55,8 +59,9 @@ class SVEAConfig(SACConfig):
     num_filters: int = option(32, "filters of each conv layer")
     svea_alpha: float = option(0.5, "weight of the clean view's critic loss")
     svea_beta: float = option(0.5, "weight of the augmented view's critic loss")
-    augmentation: Literal["overlay", "conv"] = option(
-        "overlay", "augmented view: overlay (images from agent.overlay_images) or conv")
+    augmentation: Literal["overlay", "conv", "none"] = option(
+        "overlay", "augmented view: overlay (images from agent.overlay_images), conv, or "
+        "none (random shift only: SVEA (color easy) with env.train_suite=color_easy)")
     overlay_images: str | None = option(None, "folder of .jpg/.png images for the overlay "
                                         "(the paper uses Places365)")
     shift_pad: int = option(4, "random shift of every sampled stack, in pixels (0: none)")
@@ -77,7 +82,7 @@ class Views:
 
     obs: torch.Tensor
     next_obs: torch.Tensor
-    augmented: torch.Tensor
+    augmented: torch.Tensor | None  # None: augmentation none
 
 
 class SVEA(SAC):
@@ -98,7 +103,9 @@ class SVEA(SAC):
         self.overlay = (Overlay(c.overlay_images, obs_shape[-1])
                         if c.augmentation == "overlay" else None)
 
-    def augment(self, obs: torch.Tensor) -> torch.Tensor:
+    def augment(self, obs: torch.Tensor) -> torch.Tensor | None:
+        if self.config.augmentation == "none":
+            return None
         return self.overlay(obs) if self.overlay is not None else random_conv(obs)
 
     def encode(self, batch: Batch) -> Views:
@@ -136,10 +143,13 @@ class SVEA(SAC):
         c = self.config
         target_q = self.td_target(batch, views)
         q1, q2 = self.critic(self.critic_projection(self.embed(views, "critic")), batch.action)
-        a1, a2 = self.critic(self.critic_projection(self.cnn(views.augmented)), batch.action)
         clean = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        stats = {"q1": q1.mean(), "q2": q2.mean(), "target_q": target_q.mean()}
+        if views.augmented is None:  # no augmented view: it is the clean one
+            loss = (c.svea_alpha + c.svea_beta) * clean
+            return loss, {"critic_loss": loss, "critic_loss_clean": clean, **stats}
+        a1, a2 = self.critic(self.critic_projection(self.cnn(views.augmented)), batch.action)
         augmented = F.mse_loss(a1, target_q) + F.mse_loss(a2, target_q)
         loss = c.svea_alpha * clean + c.svea_beta * augmented
         return loss, {"critic_loss": loss, "critic_loss_clean": clean,
-                      "critic_loss_augmented": augmented, "q1": q1.mean(), "q2": q2.mean(),
-                      "target_q": target_q.mean()}
+                      "critic_loss_augmented": augmented, **stats}
