@@ -180,8 +180,11 @@ def state_probe(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
         predicted[test] = _ridge_fit(x[~test], y[~test], ridge)(x[test])
     scored = np.any(folds, axis=0)
     residual = ((predicted[scored] - y[scored]) ** 2).sum(0)
-    total = ((y[scored] - y[scored].mean(0)) ** 2).sum(0) + 1e-12
-    return 1.0 - residual / total
+    total = ((y[scored] - y[scored].mean(0)) ** 2).sum(0)
+    # A state that does not vary has no variance to explain: R^2 is undefined (NaN).
+    constant = total <= 1e-12 * np.maximum(1.0, (y[scored] ** 2).sum(0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(constant, np.nan, 1.0 - residual / np.where(constant, 1.0, total))
 
 
 def _ridge_fit(x: np.ndarray, y: np.ndarray,
@@ -365,17 +368,27 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
         w = csv.writer(f)
         w.writerow(["features", *names])
         for k, r2 in probe.items():
-            w.writerow([k, *[f"{v:.4f}" for v in r2]])
+            w.writerow([k, *["n/a" if np.isnan(v) else f"{v:.4f}" for v in r2]])
     files.append("state_probe.csv")
-    if "z_d_stack" in probe:
-        summary["state_probe_r2_associated_stack"] = probe["z_d_stack"].round(3).tolist()
-    summary["state_probe_r2_continuous_stack"] = probe["z_stack"].round(3).tolist()
 
-    if len(s) >= MIN_METRIC_FRAMES:
-        files += _disentanglement_parts(views, s, names, read, at, out, summary, seed)
-    else:
+    def shown(r2: np.ndarray) -> list[float | None]:  # undefined (constant state): null
+        return [None if np.isnan(v) else round(float(v), 3) for v in r2]
+
+    if "z_d_stack" in probe:
+        summary["state_probe_r2_associated_stack"] = shown(probe["z_d_stack"])
+    summary["state_probe_r2_continuous_stack"] = shown(probe["z_stack"])
+
+    n_episodes = len(np.unique(data["episodes"]))
+    if len(s) < MIN_METRIC_FRAMES:
         skip("disentanglement metrics", f"they need at least {MIN_METRIC_FRAMES} frames "
              f"(got {len(s)}; alda analyze --frames)")
+    elif n_episodes < 2:
+        skip("disentanglement metrics", f"DCI fits on some episodes and scores on others, "
+             f"and the {len(s)} frames are one episode; give alda analyze --frames more "
+             "than one episode's agent steps")
+    else:
+        files += _disentanglement_parts(views, s, names, data["episodes"], read, at, out,
+                                        summary, seed)
 
     first = data["episodes"] == 0
     repeat = int(getattr(getattr(env, "unwrapped", env), "action_repeat", 1))
@@ -398,24 +411,28 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
 MIN_METRIC_FRAMES = 50  # below this the held-out fifth of DCI has too few samples
 
 def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.ndarray,
-                           names: list[str], read: str, at: str, out: Path,
-                           summary: dict[str, Any], seed: int) -> list[str]:
-    """MIG, DCI and SAP of each suite's latents against the state of the frames they
-    show, for the encoder's output and, where there is one, the latent model's."""
+                           names: list[str], episodes: np.ndarray, read: str, at: str,
+                           out: Path, summary: dict[str, Any], seed: int) -> list[str]:
+    """MIG, DCI and SAP of each suite's latents against the physical factors of the
+    frames they show (one per degree of freedom, alda.disentanglement.physical_factors),
+    for the encoder's output and, where there is one, the latent model's."""
     from alda import analysis_figures as figures
-    from alda.disentanglement import evaluate
+    from alda.disentanglement import evaluate, physical_factors
 
+    factor_names, factors = physical_factors(names, states, episodes)
     kinds = [("encoder_output", "z")] + ([("latent_model", "z_d")] if read == "z_d" else [])
     rows, per_suite = [], {}
     for suite, view in views.items():
         for kind, key in kinds:
-            scores = evaluate(view[key], states, names, seed=seed)
+            scores = evaluate(view[key], factors, episodes, factor_names, seed=seed)
             rows.append({"suite": suite, "latents": kind, **scores.row(),
+                         "frames": scores.frames, "episodes": scores.episodes,
                          "dropped": " ".join(scores.dropped)})
             if key == read:
                 per_suite[suite] = (scores.importance, scores.sources)
     with open(out / "disentanglement.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["suite", "latents", *METRICS, "dropped"])
+        w = csv.DictWriter(f, fieldnames=["suite", "latents", *METRICS, "frames", "episodes",
+                                          "dropped"])
         w.writeheader()
         for r in rows:
             w.writerow({k: f"{v:.4f}" if isinstance(v, float) else v for k, v in r.items()})
@@ -430,7 +447,9 @@ def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.n
                        f"DCI importance of each latent for each state variable ({at}); "
                        "the trajectory of the first panel, seen in each suite")
     summary["disentanglement"] = {f"{r['suite']}/{r['latents']}": {
-        m: round(r[m], 3) for m in METRICS} for r in rows}
+        **{m: round(r[m], 3) for m in METRICS}, "frames": r["frames"],
+        "episodes": r["episodes"]} for r in rows}
+    summary["disentanglement_factors"] = list(factor_names)
     return ["disentanglement.csv", "importance.csv", "importance.png"]
 
 

@@ -58,9 +58,14 @@ def test_analysis_outputs(tmp_path):
         ("train", "encoder_output"), ("train", "latent_model"),
         ("color_hard", "encoder_output"), ("color_hard", "latent_model")]
     for r in rows:
-        for m in ("mig", "dci_disentanglement", "dci_completeness", "dci_informativeness",
-                  "sap"):
+        for m in ("dci_disentanglement", "dci_completeness", "dci_informativeness", "sap"):
             assert 0.0 <= float(r[m]) <= 1.0, (r, m)
+        assert -1.0 <= float(r["mig"]) <= 1.0  # chance-adjusted: below 0 is worse than chance
+        # Every metric row says how many frames and episodes it was scored on.
+        assert (r["frames"], r["episodes"]) == ("60", "2")
+    # One factor per degree of freedom: the hinge's cos and sin are scored as its angle.
+    assert summary["disentanglement_factors"] == ["slider position", "hinge_1 angle",
+                                                  "slider velocity", "hinge_1 velocity"]
     with open(tmp_path / "association.csv") as f:
         assoc = {r["suite"]: r for r in csv.DictReader(f)}
     # The training suite agrees with itself; displacement is a distance (>= 0).
@@ -129,8 +134,15 @@ def test_state_probe_holds_out_whole_episodes_hand_worked():
     groups = np.array([0, 0, 1, 1, 2, 2])
     assert state_probe(x, y, groups=groups)[0] == pytest.approx(-1.25)
     # Without groups: the first 80% (4 samples, mean 1) predicts the last 2 (both 4), whose
-    # own variance is 0: R^2 = 1 - 18/1e-12, hugely negative.
-    assert state_probe(x, y)[0] < -1e12
+    # own variance is 0: R^2 is undefined there, NaN (it used to print 1 - 18/1e-12).
+    assert np.isnan(state_probe(x, y)[0])
+
+
+def test_state_probe_of_a_constant_state_is_undefined_not_one():
+    x = np.random.default_rng(0).normal(size=(40, 2))
+    y = np.c_[x[:, 0] * 2.0, np.full(40, 0.7)]  # a state that never moves
+    r2 = state_probe(x, y, groups=np.arange(40) // 10)
+    assert r2[0] > 0.99 and np.isnan(r2[1])
 
 
 def test_state_probe_by_episode_is_not_decided_by_the_last_episode():
