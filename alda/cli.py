@@ -250,9 +250,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="compare.png")
     p.set_defaults(func=_compare)
 
-    p = sub.add_parser("report", help="runs grouped by task and agent: mean curves over "
-                       "seeds with 95%% bootstrap intervals per suite, final returns (IQM) "
-                       "and disentanglement numbers")
+    p = sub.add_parser("report", help="runs grouped by task and agent: curves over seeds "
+                       "per suite with intervals labelled by n (95%% bootstrap from 5 runs, "
+                       "a t-interval of the mean below), final returns at a common step, "
+                       "and disentanglement numbers with their spread")
     p.add_argument("runs", nargs="+", metavar="RUN_DIR",
                    help="run directories, or a directory holding them (a sweep's root)")
     p.add_argument("--out", default="report")

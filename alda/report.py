@@ -2,24 +2,51 @@
 
 Runs are grouped by task and agent (and any config keys given with `--by`). Per task, one
 figure laid out like the paper's main figure: a panel per evaluation suite, for each agent
-the mean evaluation return over its runs at each evaluation step with a 95% bootstrap
-confidence interval. A markdown table gives each agent's final return per suite (each
-run's last evaluation) as the interquartile mean over runs with its 95% interval, and the
-runs' disentanglement numbers (analysis/disentanglement.csv) where they have them.
+the centre over its runs at each environment step every run evaluated (agent step x action
+repeat, so runs of different action repeats line up) with a shaded 95% interval. A markdown
+table gives each agent's final return per suite with the same interval, and the runs'
+disentanglement numbers (analysis/disentanglement.csv) where they have them.
 
-Statistics follow rliable (Agarwal et al. 2021, "Deep RL at the Edge of the Statistical
-Precipice"): the IQM is the mean of the middle 50% of runs (scipy's `trim_mean` with 25%
-cut from each end, as rliable computes it) and intervals are percentile bootstraps over
-runs (rliable's stratified bootstrap reduces to this within one task). rliable itself
-builds from source with pinned dependencies that do not install beside this project, so
-the same definitions are written here with numpy.
+Intervals (`interval`, used by both the table and the figure's bands, so the two agree) are
+over runs and always printed with their n and their name:
+
+- n >= 5: the IQM with a 95% percentile bootstrap over runs, "95% bootstrap CI, n=N".
+  Following rliable (Agarwal et al. 2021, "Deep RL at the Edge of the Statistical
+  Precipice"), the IQM is the mean of the middle 50% of runs (scipy's `trim_mean` with 25%
+  cut from each end, as rliable computes it), and rliable's stratified bootstrap reduces to
+  the percentile bootstrap over runs within one task. rliable itself builds from source with
+  pinned dependencies that do not install beside this project, so the same definitions are
+  written here with numpy and scipy.
+- 2 <= n < 5: the mean with a Student-t interval, mean +- t(0.975, n-1) sd / sqrt(n),
+  "95% t-interval of the mean, n=N": a percentile bootstrap over so few runs is no wider
+  than their range (at n = 3 it is their range, which holds the mean about three times in
+  four). Below n = 4 `trim_mean` cuts nothing, so the IQM is the mean; at n = 4 it drops
+  one run from each end, so the table gives that IQM beside the mean and says the interval
+  is of the mean.
+- n = 1: no interval, "n=1, no interval".
+
+Standard deviations are sample ones (ddof=1): nan ("n/a" in report.md) for one run.
+
+The final return of a group on a suite is taken at the last environment step every run of
+the group evaluated on that suite (the table's "at step"), so runs stopped by a time limit at
+different steps are compared at one step; each run's own last evaluation and its step are
+listed beside it. Step 0 (the untrained agent) does not count as a common step: where the
+runs share no evaluated step past it (as for a shifted suite evaluated only at the start and
+at each run's end), each run's last evaluation is used and the row says so.
+
+The disentanglement table gives each metric's mean and sample std over the runs that have a
+number for it (cells of "n/a", "nan" or other non-numbers are skipped and n is counted per
+metric) and, where the CSVs have a `frames` column, the frame counts (min-max), on which
+MIG's estimate depends.
 """
 
 from __future__ import annotations
 
 import csv
+import math
+import textwrap
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +57,9 @@ import yaml
 from alda.disentanglement import METRICS
 from alda.errors import AldaError
 
+CONFIDENCE = 0.95
+MIN_BOOTSTRAP = 5  # fewer runs than this get a t-interval of the mean
+
 
 def iqm(values: np.ndarray) -> float:
     """Interquartile mean: the mean after cutting int(n / 4) values from each end."""
@@ -39,7 +69,7 @@ def iqm(values: np.ndarray) -> float:
 
 
 def bootstrap_ci(values: np.ndarray, statistic: Callable[[np.ndarray], float] = np.mean,
-                 reps: int = 2000, confidence: float = 0.95, seed: int = 0
+                 reps: int = 2000, confidence: float = CONFIDENCE, seed: int = 0
                  ) -> tuple[float, float]:
     """Percentile bootstrap interval of `statistic` over `values` (resampled with
     replacement `reps` times from a generator seeded with `seed`)."""
@@ -48,10 +78,61 @@ def bootstrap_ci(values: np.ndarray, statistic: Callable[[np.ndarray], float] = 
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(values), size=(reps, len(values)))
-    stats = np.array([statistic(values[i]) for i in idx])
+    if statistic is np.mean:
+        stats = values[idx].mean(axis=1)
+    elif statistic is iqm:  # the same cut as `iqm`, all resamples at once
+        from scipy.stats import trim_mean
+
+        stats = trim_mean(values[idx], 0.25, axis=1)
+    else:
+        stats = np.array([statistic(values[i]) for i in idx])
     tail = (1.0 - confidence) / 2
     lo, hi = np.quantile(stats, [tail, 1.0 - tail])
     return float(lo), float(hi)
+
+
+def sample_std(values: Sequence[float] | np.ndarray) -> float:
+    """Standard deviation with ddof=1; nan for fewer than two values."""
+    values = np.asarray(values, np.float64)
+    return float(values.std(ddof=1)) if len(values) >= 2 else float("nan")
+
+
+def interval_label(n: int) -> str:
+    """What `interval` computes for n runs, with n, as report.md and the figures print it."""
+    if n >= MIN_BOOTSTRAP:
+        return f"95% bootstrap CI, n={n}"
+    if n >= 2:
+        return f"95% t-interval of the mean, n={n}"
+    return f"n={n}, no interval"
+
+
+def centre_name(n: int) -> str:
+    """The statistic `interval` centres on for n runs."""
+    return "IQM" if n >= MIN_BOOTSTRAP else "mean"
+
+
+def interval(values: Sequence[float] | np.ndarray, reps: int = 2000, seed: int = 0
+             ) -> tuple[float, float, float, str]:
+    """(centre, low, high, label) of `values`, one per run: with n >= 5 the IQM and its 95%
+    percentile bootstrap interval (`reps` resamples seeded with `seed`); with 2 <= n < 5 the
+    mean and its Student-t 95% interval, mean +- t(0.975, n-1) sd(ddof=1) / sqrt(n); with
+    one value that value and no interval (nan bounds)."""
+    from scipy.stats import t
+
+    values = np.asarray(values, np.float64)
+    n = len(values)
+    label = interval_label(n)
+    nan = float("nan")
+    if n == 0:
+        return nan, nan, nan, label
+    if n == 1:
+        return float(values[0]), nan, nan, label
+    if n < MIN_BOOTSTRAP:
+        mean = float(values.mean())
+        half = float(t.ppf(1 - (1 - CONFIDENCE) / 2, n - 1)) * sample_std(values) / math.sqrt(n)
+        return mean, mean - half, mean + half, label
+    lo, hi = bootstrap_ci(values, iqm, reps, seed=seed)
+    return iqm(values), lo, hi, label
 
 
 @dataclass
@@ -73,6 +154,10 @@ class Run:
             return None
         step = max(points)
         return step, points[step]
+
+    def env_evals(self, suite: str) -> dict[int, float]:
+        """Environment step (agent step x action repeat) -> return on `suite`."""
+        return {step * self.action_repeat: v for step, v in self.evals.get(suite, {}).items()}
 
 
 def _lookup(config: dict[str, Any], key: str) -> Any:
@@ -147,22 +232,27 @@ def suites_of(runs: list[Run]) -> list[str]:
     return [s for s in order if s in seen] + sorted(seen - set(order))
 
 
+def on_suite(runs: list[Run], suite: str) -> list[Run]:
+    """The runs that evaluated the agent on `suite` at all."""
+    return [r for r in runs if r.evals.get(suite)]
+
+
 def curve(runs: list[Run], suite: str, reps: int = 2000, seed: int = 0
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
     """Environment steps (agent step x action repeat, so runs of different action repeats
-    line up) at which every run evaluated on `suite`, the mean return over runs there,
-    and its 95% bootstrap interval (lower, upper)."""
-    by_env_step = [{step * r.action_repeat: v for step, v in r.evals.get(suite, {}).items()}
-                   for r in runs]
-    common = sorted(set.intersection(*(set(e) for e in by_env_step)))
-    mean, lo, hi = [], [], []
+    line up) at which every run that evaluated `suite` did, and there `interval` over those
+    runs: its centre, lower and upper bounds, and its label (n is the same at every step)."""
+    runs = on_suite(runs, suite)
+    by_env_step = [r.env_evals(suite) for r in runs]
+    common = sorted(set.intersection(*(set(e) for e in by_env_step))) if runs else []
+    centre, lo, hi = [], [], []
     for step in common:
-        values = np.array([e[step] for e in by_env_step])
-        mean.append(values.mean())
-        a, b = bootstrap_ci(values, np.mean, reps, seed=seed)
+        c, a, b, _ = interval([e[step] for e in by_env_step], reps, seed)
+        centre.append(c)
         lo.append(a)
         hi.append(b)
-    return np.array(common), np.array(mean), np.array(lo), np.array(hi)
+    return (np.array(common), np.array(centre), np.array(lo), np.array(hi),
+            interval_label(len(runs)))
 
 
 def finals_past(runs: list[Run], suite: str, last_common: int) -> list[tuple[int, float]]:
@@ -185,48 +275,94 @@ def random_return(run: Run, suite: str) -> float | None:
     return next(iter(run.random.values()), None)
 
 
+NO_COMMON_STEP = "no common step: each run's last"
+
+
 def final_table(groups: dict[str, dict[str, list[Run]]], reps: int = 2000, seed: int = 0
                 ) -> list[dict[str, Any]]:
-    """A row per task, agent and suite: each run's last evaluation, their IQM with its 95%
-    bootstrap interval, mean and standard deviation."""
+    """A row per task, agent and suite, over the runs that evaluated the suite: their
+    returns at the last environment step past 0 all of them evaluated (`at_step`; None where
+    they share none, and then each run's last evaluation), `interval` of those returns (centre,
+    low, high, label), IQM, mean and sample std, and each run's own last evaluation and its
+    environment step."""
     rows = []
     for task, agents in groups.items():
         for agent, runs in agents.items():
             for suite in suites_of(runs):
-                finals = [r.final(suite) for r in runs]
-                values = np.array([f[1] for f in finals if f is not None])
-                if not len(values):
+                suite_runs = on_suite(runs, suite)
+                if not suite_runs:
                     continue
-                lo, hi = bootstrap_ci(values, iqm, reps, seed=seed)
-                rows.append({"task": task, "agent": agent, "suite": suite,
-                             "runs": len(values), "iqm": iqm(values), "iqm_low": lo,
-                             "iqm_high": hi, "mean": float(values.mean()),
-                             "std": float(values.std()),
-                             "finals": [round(float(v), 1) for v in values],
-                             "steps": [f[0] for f in finals if f is not None]})
+                by_env_step = [r.env_evals(suite) for r in suite_runs]
+                last_steps = [max(e) for e in by_env_step]
+                last_returns = [e[s] for e, s in zip(by_env_step, last_steps)]
+                # Step 0 is the untrained agent, not a final: a shifted suite evaluated
+                # only at the start and at each run's end shares nothing past it.
+                common = set.intersection(*(set(e) for e in by_env_step)) - {0}
+                at_step = max(common) if common else None
+                if at_step is not None:
+                    values, steps = [e[at_step] for e in by_env_step], [at_step] * len(by_env_step)
+                else:
+                    values, steps = last_returns, last_steps
+                centre, lo, hi, label = interval(values, reps, seed)
+                n = len(values)
+                rows.append({"task": task, "agent": agent, "suite": suite, "runs": n,
+                             "n": n, "at_step": at_step, "centre": centre_name(n),
+                             "value": centre, "low": lo, "high": hi, "interval": label,
+                             "iqm": iqm(np.array(values)),
+                             "mean": float(np.mean(values)), "std": sample_std(values),
+                             "finals": [round(float(v), 1) for v in values], "steps": steps,
+                             "last_returns": [round(float(v), 1) for v in last_returns],
+                             "last_steps": last_steps,
+                             "paths": [str(r.path) for r in suite_runs]})
     return rows
+
+
+def number(cell: Any) -> float | None:
+    """A finite float from a CSV cell, or None ("n/a", "nan", empty, any other text)."""
+    try:
+        value = float(cell)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
 
 
 def disentanglement_table(groups: dict[str, dict[str, list[Run]]]) -> list[dict[str, Any]]:
-    """Mean over the runs that have analysis/disentanglement.csv, per task, agent, suite
-    and latent kind."""
+    """Per task, agent, suite and latent kind, over the runs that have
+    analysis/disentanglement.csv: the number of runs, and for each metric the mean, the
+    sample std (nan for one value) and the number of runs with a number for it (`<m>_std`,
+    `<m>_n`); with a `frames` column, the frame counts' range (`frames_min`, `frames_max`,
+    else None)."""
     rows = []
     for task, agents in groups.items():
         for agent, runs in agents.items():
-            acc: dict[tuple[str, str], list[dict[str, str]]] = defaultdict(list)
+            acc: dict[tuple[str, str], list[tuple[Run, dict[str, str]]]] = defaultdict(list)
             for r in runs:
                 for row in r.disentanglement:
-                    acc[(row["suite"], row["latents"])].append(row)
+                    acc[(row.get("suite") or "?", row.get("latents") or "?")].append((r, row))
             for (suite, kind), items in acc.items():
-                rows.append({"task": task, "agent": agent, "suite": suite, "latents": kind,
-                             "runs": len(items),
-                             **{m: float(np.mean([float(i[m]) for i in items]))
-                                for m in METRICS}})
+                out: dict[str, Any] = {"task": task, "agent": agent, "suite": suite,
+                                       "latents": kind,
+                                       "runs": len({str(r.path) for r, _ in items})}
+                for m in METRICS:
+                    values = [v for v in (number(row.get(m)) for _, row in items)
+                              if v is not None]
+                    out[m] = float(np.mean(values)) if values else float("nan")
+                    out[f"{m}_std"] = sample_std(values)
+                    out[f"{m}_n"] = len(values)
+                frames = [v for v in (number(row.get("frames")) for _, row in items)
+                          if v is not None]
+                out["frames_min"] = int(min(frames)) if frames else None
+                out["frames_max"] = int(max(frames)) if frames else None
+                out["paths"] = sorted({str(r.path) for r, _ in items})
+                rows.append(out)
     return rows
 
 
-def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 2000) -> Path:
-    """A panel per suite: each agent's mean return over runs with its 95% interval."""
+def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 2000,
+              seed: int = 0) -> Path:
+    """A panel per suite: for each agent `interval`'s centre over runs at each common step
+    with its interval shaded (the bootstrap's `reps` resamples seeded with `seed`), the
+    legend and title naming the centre, the interval and n."""
     from alda.plots import pyplot
 
     plt = pyplot()
@@ -235,13 +371,20 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
     suites = suites_of(all_runs)
     fig, axes = plt.subplots(1, len(suites), figsize=(4.6 * len(suites), 3.8), squeeze=False,
                              sharey=True)
+    described: list[str] = []
+    legends: list[list[str]] = []
     for ax, suite in zip(axes[0], suites):
         for agent, runs in agents.items():
-            steps, mean, lo, hi = curve(runs, suite, reps)
+            steps, centre, lo, hi, label = curve(runs, suite, reps, seed)
             if not len(steps):
                 continue
-            line, = ax.plot(steps, mean, marker="o", ms=3, label=f"{agent} ({len(runs)} runs)")
-            ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
+            n = len(on_suite(runs, suite))
+            what = f"{centre_name(n)}, {label}"
+            if what not in described:
+                described.append(what)
+            line, = ax.plot(steps, centre, marker="o", ms=3, label=f"{agent}: {what}")
+            if n >= 2:
+                ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
             finals = finals_past(runs, suite, int(steps[-1]))
             if finals:
                 ax.scatter(*zip(*finals), marker="x", s=24, color=line.get_color(),
@@ -252,10 +395,16 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
                        label="random policy")
         ax.set(title=suite, xlabel="environment steps (simulator steps)")
         ax.grid(alpha=0.3)
+        legends.append(ax.get_legend_handles_labels()[1])
     axes[0, 0].set_ylabel("evaluation return (mean action)")
-    axes[0, -1].legend(fontsize=8)
-    fig.suptitle(f"{task}: mean over runs, shaded 95% bootstrap confidence interval",
-                 fontsize=10)
+    # One legend where every panel draws the same; else each panel its own (n may differ).
+    for ax in (axes[0] if any(lab != legends[-1] for lab in legends) else axes[0, -1:]):
+        if ax.get_legend_handles_labels()[1]:
+            ax.legend(fontsize=7)
+    title = f"{task}: centre over runs, shaded its interval: " + "; ".join(described)
+    if any("bootstrap" in d for d in described):
+        title += f" (bootstrap: {reps} resamples, seed {seed})"
+    fig.suptitle(textwrap.fill(title, int(14 * fig.get_figwidth())), fontsize=9)
     fig.tight_layout()
     path = out / f"{task}.png"
     fig.savefig(path, dpi=100)
@@ -263,63 +412,123 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
     return path
 
 
+def _cell(value: float | None, digits: int = 1) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _final_cell(r: dict[str, Any]) -> str:
+    """`interval` as the table prints it: the centre named, its bounds where it has some,
+    and at n = 4 the IQM beside the mean the interval is of."""
+    text = f"{r['centre']} {r['value']:.1f}"
+    if r["n"] >= 2:
+        text += f" [{r['low']:.1f}, {r['high']:.1f}]"
+    if r["n"] == 4:
+        text += f" (IQM {r['iqm']:.1f}; the interval is of the mean)"
+    return text
+
+
+def _frames(r: dict[str, Any]) -> str:
+    if r["frames_min"] is None:
+        return "n/a"
+    if r["frames_min"] == r["frames_max"]:
+        return str(r["frames_min"])
+    return f"{r['frames_min']}-{r['frames_max']}"
+
+
+def _metric_cell(r: dict[str, Any], m: str) -> str:
+    text = f"{_cell(r[m], 3)} +- {_cell(r[m + '_std'], 3)}"
+    if r[f"{m}_n"] != r["runs"]:
+        text += f" (n={r[m + '_n']})"
+    return text
+
+
 def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None,
            reps: int = 2000, seed: int = 0) -> dict[str, Any]:
     """Write DIR/<task>.png per task, DIR/final_returns.csv, DIR/disentanglement.csv (when
-    any run has one) and DIR/report.md; return the tables."""
+    any run has one) and DIR/report.md; return the tables. `runs` counts the runs the
+    tables hold (`loaded` every run directory read)."""
     runs = [load_run(p, by) for p in find_runs(paths)]
     if not runs:
         raise AldaError("alda report needs at least one run directory")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     groups = group(runs)
-    figures = [plot_task(task, agents, out, reps) for task, agents in groups.items()]
+    figures = [plot_task(task, agents, out, reps, seed) for task, agents in groups.items()]
     finals = final_table(groups, reps, seed)
     dis = disentanglement_table(groups)
+    counted = {p for r in [*finals, *dis] for p in r["paths"]}
+    left_out = sorted(r.path.name for r in runs if str(r.path) not in counted)
     with open(out / "final_returns.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["task", "agent", "suite", "runs", "iqm", "iqm_ci_low", "iqm_ci_high",
-                    "mean", "std", "final_returns", "final_steps"])
+        w.writerow(["task", "agent", "suite", "runs", "n", "at_step", "centre", "value",
+                    "ci_low", "ci_high", "interval", "iqm", "mean", "std", "final_returns",
+                    "final_steps", "last_returns", "last_steps"])
         for r in finals:
-            w.writerow([r["task"], r["agent"], r["suite"], r["runs"], f"{r['iqm']:.2f}",
-                        f"{r['iqm_low']:.2f}", f"{r['iqm_high']:.2f}", f"{r['mean']:.2f}",
+            w.writerow([r["task"], r["agent"], r["suite"], r["runs"], r["n"],
+                        "" if r["at_step"] is None else r["at_step"], r["centre"],
+                        f"{r['value']:.2f}", f"{r['low']:.2f}", f"{r['high']:.2f}",
+                        r["interval"], f"{r['iqm']:.2f}", f"{r['mean']:.2f}",
                         f"{r['std']:.2f}", " ".join(map(str, r["finals"])),
-                        " ".join(map(str, r["steps"]))])
-    lines = [f"# Report over {len(runs)} runs", "",
-             "Final return: each run's last evaluation (mean action). IQM: interquartile "
-             f"mean over runs; interval: 95% percentile bootstrap over runs ({reps} "
-             f"resamples, seed {seed}).", ""]
+                        " ".join(map(str, r["steps"])), " ".join(map(str, r["last_returns"])),
+                        " ".join(map(str, r["last_steps"]))])
+    lines = [f"# Report over {len(counted)} runs", ""]
+    if left_out:
+        lines += [f"Left out, with no agent evaluation or disentanglement numbers: "
+                  f"{', '.join(left_out)}.", ""]
+    lines += ["Final return (mean action): each group's return on the suite at the last "
+              "environment step (agent step x action repeat) that every one of its runs "
+              "evaluated there, the column \"at step\"; where the runs share no evaluated "
+              "step past 0 (the untrained agent), each run's last evaluation, and the column "
+              f"says \"{NO_COMMON_STEP}\". "
+              "\"each run (step)\" lists each run's own last evaluation and its environment "
+              "step.", "",
+              "Intervals are over runs and name their n: with n >= 5 runs the IQM "
+              "(interquartile mean) with its 95% percentile bootstrap CI over runs "
+              f"({reps} resamples, seed {seed}); with 2 <= n < 5 the mean with its "
+              "Student-t 95% interval, mean +- t(0.975, n-1) sd / sqrt(n) (at n = 4 the "
+              "IQM, which then drops one run from each end, is given beside it); with n = 1 "
+              "no interval. The figures' bands follow the same rule at each step. std: "
+              "sample standard deviation (ddof=1), n/a for one run.", ""]
     for task in groups:
         lines += [f"## {task}", "", f"![{task}]({task}.png)", "",
-                  "| agent | suite | runs | final return IQM [95% CI] | mean +- std | "
-                  "each run (step) |", "|---|---|---|---|---|---|"]
+                  "| agent | suite | runs | at step | final return [interval] | interval | "
+                  "mean +- std | each run (step) |", "|---|---|---|---|---|---|---|---|"]
         for r in (r for r in finals if r["task"] == task):
-            each = ", ".join(f"{v} ({s})" for v, s in zip(r["finals"], r["steps"]))
-            lines.append(f"| {r['agent']} | {r['suite']} | {r['runs']} | {r['iqm']:.1f} "
-                         f"[{r['iqm_low']:.1f}, {r['iqm_high']:.1f}] | {r['mean']:.1f} +- "
-                         f"{r['std']:.1f} | {each} |")
+            each = ", ".join(f"{v} ({s})" for v, s in zip(r["last_returns"], r["last_steps"]))
+            at = NO_COMMON_STEP if r["at_step"] is None else str(r["at_step"])
+            lines.append(f"| {r['agent']} | {r['suite']} | {r['runs']} | {at} | "
+                         f"{_final_cell(r)} | {r['interval']} | {r['mean']:.1f} +- "
+                         f"{_cell(r['std'])} | {each} |")
         task_dis = [r for r in dis if r["task"] == task]
         if task_dis:
+            frames = any(r["frames_min"] is not None for r in task_dis)
             lines += ["", "Disentanglement of the runs' last checkpoints against the "
-                      "simulator's state (alda analyze; mean over the runs with "
-                      "analysis/):", "",
-                      "| agent | suite | latents | runs | MIG | DCI D | DCI C | DCI I | SAP |",
-                      "|---|---|---|---|---|---|---|---|---|"]
+                      "simulator's state (alda analyze): mean +- sample std (ddof=1; n/a for "
+                      "one run) over the runs with analysis/; (n=k) where only k of them "
+                      "have a number for the metric."
+                      + (" frames: the frames each run was scored on (min-max); MIG's "
+                         "estimate depends on it." if frames else ""), "",
+                      "| agent | suite | latents | runs | MIG | DCI D | DCI C | DCI I | SAP |"
+                      + (" frames |" if frames else ""),
+                      "|---|---|---|---|---|---|---|---|---|" + ("---|" if frames else "")]
             for r in task_dis:
                 lines.append(f"| {r['agent']} | {r['suite']} | {r['latents']} | {r['runs']} | "
-                             + " | ".join(f"{r[m]:.3f}" for m in METRICS) + " |")
+                             + " | ".join(_metric_cell(r, m) for m in METRICS) + " |"
+                             + (f" {_frames(r)} |" if frames else ""))
         lines.append("")
     if dis:
+        fields = ["task", "agent", "suite", "latents", "runs",
+                  *(f"{m}{s}" for m in METRICS for s in ("", "_std", "_n")),
+                  "frames_min", "frames_max"]
         with open(out / "disentanglement.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=["task", "agent", "suite", "latents", "runs",
-                                              *METRICS])
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
             w.writeheader()
             for r in dis:
-                w.writerow({k: f"{v:.4f}" if isinstance(v, float) else v
+                w.writerow({k: f"{v:.4f}" if isinstance(v, float) else "" if v is None else v
                             for k, v in r.items()})
     (out / "report.md").write_text("\n".join(lines))
-    return {"runs": len(runs), "figures": [str(p) for p in figures], "final": finals,
-            "disentanglement": dis}
+    return {"runs": len(counted), "loaded": len(runs), "figures": [str(p) for p in figures],
+            "final": finals, "disentanglement": dis}
 
 
 def check_one_task(runs: list[Run]) -> str:
