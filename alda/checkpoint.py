@@ -8,6 +8,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -83,9 +84,15 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     return state
 
 
+CHECKPOINT_NAME = re.compile(r"step_\d{9}\.pt")
+WRITTEN = "written.json"  # the checkpoints this run wrote, oldest first
+
+
 class CheckpointDir:
-    """`run/checkpoints/step_000123.pt` files, each with its `.sha256` and (when the
-    replay is saved) its `.replay.json` manifest; keeps the newest `keep` good ones."""
+    """`run/checkpoints/step_000000123.pt` files, each with its `.sha256` and (when the
+    replay is saved) its `.replay.json` manifest; keeps the newest `keep` good ones.
+    Only files the run itself wrote, and recorded in `written.json`, are ever deleted: a
+    checkpoint a user copied in beside them (`step_000000290_best.pt`) stays."""
 
     def __init__(self, directory: str | Path, keep: int = 2):
         self.dir = Path(directory)
@@ -93,18 +100,38 @@ class CheckpointDir:
         self.skipped: list[str] = []  # why latest_good passed over newer checkpoints
 
     def paths(self) -> list[Path]:
+        """The run's checkpoints, by the names it writes, oldest first."""
         if not self.dir.is_dir():
             return []
-        return sorted(self.dir.glob("step_*.pt"))
+        return sorted(p for p in self.dir.glob("step_*.pt") if CHECKPOINT_NAME.fullmatch(p.name))
+
+    def written(self) -> list[str]:
+        """Names this run recorded writing; a run directory from before the record
+        existed counts every checkpoint named as the run names them."""
+        try:
+            names = json.loads((self.dir / WRITTEN).read_text())
+            if isinstance(names, list) and all(isinstance(n, str) for n in names):
+                return names
+        except (OSError, ValueError):
+            pass
+        return [p.name for p in self.paths()]
 
     def save(self, step: int, state: dict[str, Any]) -> Path:
         path = save_checkpoint(self.dir / f"step_{step:09d}.pt", state)
-        # Only once the new one is complete do older ones go.
-        for old in self.paths()[: -self.keep]:
+        own = [n for n in self.written() if n != path.name] + [path.name]
+        # Only once the new one is complete (and recorded) do older ones go.
+        atomic_write_bytes(self.dir / WRITTEN, json.dumps(own).encode())
+        existing = {p.name for p in self.paths()}
+        gone = [n for n in own if n in existing][: -self.keep]
+        for name in gone:
+            old = self.dir / name
             old.unlink(missing_ok=True)
             for suffix in (".pt.sha256", ".replay.json"):
                 old.with_name(old.stem + suffix).unlink(missing_ok=True)
             shutil.rmtree(old.with_suffix(".buffer"), ignore_errors=True)
+        if gone:
+            kept = [n for n in own if n not in gone]
+            atomic_write_bytes(self.dir / WRITTEN, json.dumps(kept).encode())
         return path
 
     def manifests(self) -> list[dict[str, Any]]:

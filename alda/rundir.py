@@ -21,6 +21,7 @@ import yaml
 from alda import __version__
 from alda.config import Config, build_dataclass, parse_overrides, set_dotted, to_dict
 from alda.errors import AldaError
+from alda.lease import Lease, describe_holder
 from alda.runtime import cpu_model
 
 # Keys that may change when a run is resumed: they extend or re-schedule the run without
@@ -45,9 +46,38 @@ def versions() -> dict[str, str]:
     return out
 
 
+RUN_LOCK = "run.lock"
+
+
+def lock_run_dir(run_dir: Path) -> Lease:
+    """Hold `RUN/run.lock` for this process: one live process per run directory (two
+    `alda train --out X` at once, or `--resume X` while X trains, would interleave their
+    rows in one train.csv). Refused with one line naming the holder; a lock whose process
+    is gone (or, from another host, whose heartbeat stopped) is stale and taken over."""
+    lease = Lease.acquire(run_dir / RUN_LOCK, same_process=True)
+    if lease is None:
+        raise AldaError(in_use(run_dir, Lease.holder(run_dir / RUN_LOCK) or {}))
+    return lease
+
+
+def in_use(run_dir: Path, held: dict[str, Any]) -> str:
+    return (f"run directory {run_dir} is in use by another alda process "
+            f"({describe_holder(held)}); wait for it to end, or stop it (SIGTERM "
+            f"checkpoints it) and then --resume {run_dir}")
+
+
 def prepare_run_dir(run_dir: Path, force: bool) -> None:
     """Never overwrite a run: an existing non-empty directory is an error, or with
-    --force it is moved aside (renamed), not deleted."""
+    --force it is moved aside (renamed), not deleted; a directory another live process
+    holds is never moved."""
+    if run_dir.is_file() or any(p.is_file() for p in run_dir.parents):
+        blocker = run_dir if run_dir.is_file() else next(p for p in run_dir.parents
+                                                         if p.is_file())
+        raise AldaError(f"--out {run_dir}: {blocker} is a file, not a directory; give a "
+                        "directory path for the run")
+    held = Lease.holder(run_dir / RUN_LOCK)
+    if held is not None:
+        raise AldaError(in_use(run_dir, held))
     if run_dir.exists() and any(run_dir.iterdir()):
         if not force:
             raise AldaError(f"run directory {run_dir} already exists; use --resume {run_dir} "
@@ -93,24 +123,90 @@ def check_disk(run_dir: Path, replay_bytes: int, model_bytes: int, keep_checkpoi
             "train.buffer_capacity or keep_checkpoints, or set train.save_buffer=false")
 
 
+def resume_overridable(key: str) -> bool:
+    """Whether `key` may change on --resume: RESUME_OVERRIDABLE, and every agent learning
+    rate (`agent.*_lr`: the divergence message recommends a lower one)."""
+    return key in RESUME_OVERRIDABLE or (key.startswith("agent.") and key.endswith("_lr"))
+
+
+def read_run_config(run_dir: Path) -> dict[str, Any]:
+    """The run's config.yaml as a mapping, or one AldaError saying what is wrong with it."""
+    path = run_dir / "config.yaml"
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise AldaError(f"cannot read {path}: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0]
+        raise AldaError(f"{path} is not valid YAML ({first}); it is the run's resolved "
+                        "config, restore it (a copy is in each checkpoint)") from None
+    if not isinstance(data, dict):
+        kind = "empty" if data is None else f"a {type(data).__name__}"
+        raise AldaError(f"{path} is {kind}, not the run's config (a mapping of sections); "
+                        "restore it (a copy is in each checkpoint)")
+    return data
+
+
 def config_from_run(run_dir: Path, overrides: list[str] | None = None,
                     validate: Any = None) -> Config:
-    """The run's own config, with `overrides` restricted to RESUME_OVERRIDABLE (e.g.
-    `train.steps=20000` to extend a finished run); the new config is saved, the old one
-    kept beside it. `validate(cfg)` checks the changed config."""
-    data = yaml.safe_load((run_dir / "config.yaml").read_text())
+    """The run's own config, with `overrides` restricted to `resume_overridable` keys
+    (e.g. `train.steps=20000` to extend a finished run). Nothing is written here: the
+    Trainer checks the result against the checkpoint and then records it
+    (`record_resume`). `validate(cfg)` checks the changed config."""
+    data = read_run_config(run_dir)
     if overrides:
         for key, value in parse_overrides(overrides, []):
-            if key not in RESUME_OVERRIDABLE:
+            if not resume_overridable(key):
                 raise AldaError(f"{key} cannot change on --resume (it would change the run "
-                                f"so far); allowed: {', '.join(RESUME_OVERRIDABLE)}")
+                                f"so far); allowed: {', '.join(RESUME_OVERRIDABLE)} and "
+                                "any agent learning rate (agent.*_lr)")
             set_dotted(data, key, value)
     cfg = build_dataclass(Config, data)
-    if overrides:
-        if validate is not None:
-            validate(cfg)
-        old = run_dir / "config.yaml"
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        old.rename(run_dir / f"config.before-resume-{stamp}.yaml")
-        old.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    if validate is not None:
+        validate(cfg)
     return cfg
+
+
+def flatten(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """{"train.steps": 100, ...} of a nested config mapping."""
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        full = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, dict) and key in ("env", "train", "agent"):
+            out.update(flatten(value, full))
+        else:
+            out[full] = value
+    return out
+
+
+def changed_keys(old: dict[str, Any], new: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """{key: (old, new)} where two flattened configs differ."""
+    a, b = flatten(old), flatten(new)
+    return {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
+
+
+def record_resume(run_dir: Path, cfg: Config, step: int) -> dict[str, tuple[Any, Any]]:
+    """Save a config that --resume changed (the old config.yaml kept beside it as
+    config.before-resume-STAMP.yaml) and add the change to meta.json's `resumes`; returns
+    the changed keys (nothing is written when there are none)."""
+    changes = changed_keys(read_run_config(run_dir), to_dict(cfg))
+    if not changes:
+        return {}
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    old = run_dir / "config.yaml"
+    old.rename(run_dir / f"config.before-resume-{stamp}.yaml")
+    old.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    meta_path = run_dir / "meta.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+        meta = meta if isinstance(meta, dict) else {}
+    except (OSError, ValueError):
+        meta = {}
+    meta.setdefault("resumes", []).append({
+        "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "step": step,
+        "command": " ".join(sys.argv),
+        "changed": {k: {"before": a, "after": b} for k, (a, b) in changes.items()}})
+    meta_path.write_text(json.dumps(meta, indent=2))
+    return changes

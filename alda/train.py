@@ -23,6 +23,7 @@ import shutil
 import signal
 import threading
 import time
+import weakref
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,7 @@ import torch
 from alda import rng
 from alda.agents import agent_class, config_classes, make
 from alda.checkpoint import CheckpointDir
-from alda.config import Config, to_dict
+from alda.config import Config, build_dataclass, to_dict
 from alda.config import make_config as _make_config
 from alda.envs import SUITES
 from alda.errors import AldaError
@@ -51,10 +52,14 @@ from alda.plots import plot_curves
 from alda.replay import ReplayBuffer
 from alda.replay_store import ReplayStore, read_manifest, write_manifest
 from alda.rundir import (
+    changed_keys,
     check_disk,
     config_from_run,
+    lock_run_dir,
     prepare_run_dir,
+    record_resume,
     require_run_dir,
+    resume_overridable,
     write_metadata,
 )
 from alda.runtime import allocator_state
@@ -83,6 +88,16 @@ def resolve_device(name: str) -> torch.device:
     if name.startswith("cuda") and not torch.cuda.is_available():
         raise AldaError(f"train.device={name} but CUDA is not available; use auto or cpu")
     return torch.device(name)
+
+
+def normalized_config(data: dict[str, Any]) -> dict[str, Any]:
+    """A recorded config with every default filled in (the agent's too), so configs
+    written by older versions compare equal where they mean the same run."""
+    cfg = build_dataclass(Config, data)
+    cls = config_classes().get(cfg.agent_name)
+    if cls is not None:
+        cfg.agent = to_dict(build_dataclass(cls, cfg.agent, prefix="agent"))
+    return to_dict(cfg)
 
 
 def run_precision(cfg: Config, device: torch.device) -> tuple[str, str]:
@@ -270,11 +285,21 @@ class Trainer:
     def __init__(self, cfg: Config, run_dir: str | Path, resume: bool = False,
                  force: bool = False, quiet: bool = False):
         self.cfg, self.run_dir, self.quiet = cfg, Path(run_dir), quiet
-        t = cfg.train
         if resume:
             require_run_dir(self.run_dir)
         else:
             prepare_run_dir(self.run_dir, force)
+        # One live process per run directory, from before anything is written in it.
+        self._lock = lock_run_dir(self.run_dir)
+        weakref.finalize(self, self._lock.release)
+        try:
+            self._build(cfg, resume)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _build(self, cfg: Config, resume: bool) -> None:
+        t, quiet = cfg.train, self.quiet
         self.device = resolve_device(t.device)
         if t.threads:
             torch.set_num_threads(t.threads)
@@ -411,7 +436,14 @@ class Trainer:
         if saved["agent_name"] != self.cfg.agent_name:
             raise AldaError(f"checkpoint {path} is for agent {saved['agent_name']!r}, "
                             f"config says {self.cfg.agent_name!r}")
+        self._check_resumed_config(path, saved)
+        # The optimisers' learning rates are the config's (a resume may lower one), not
+        # those saved with their state; unchanged, they are the same numbers.
+        rates = {k: [g["lr"] for g in o.param_groups] for k, o in self.agent.optimizers().items()}
         self.agent.load_train_state(saved["agent"])
+        for k, o in self.agent.optimizers().items():
+            for group, lr in zip(o.param_groups, rates[k]):
+                group["lr"] = lr
         fields = TrainState.__dataclass_fields__
         self.state = TrainState(**{k: saved[k] for k in fields if k in saved})
         for note in rng.restore(saved, self.rng, cuda=self.device.type == "cuda"):
@@ -436,6 +468,32 @@ class Trainer:
             print(f"alda: resumed from {path} at step {self.state.step}, episode "
                   f"{self.state.episode}{where}")
 
+    def _check_resumed_config(self, path: Path, saved: dict[str, Any]) -> None:
+        """The run's config (config.yaml, plus the --resume overrides) must be the one its
+        checkpoint recorded, except for the keys a resume may change; a budget below the
+        step reached is refused; an allowed change is recorded in the run."""
+        recorded = normalized_config(saved["config"])
+        now = normalized_config(to_dict(self.cfg))
+        changes = changed_keys(recorded, now)
+        refused = {k: v for k, v in changes.items() if not resume_overridable(k)}
+        if refused:
+            shown = "; ".join(f"{k}: {a!r} in the checkpoint, {b!r} now"
+                              for k, (a, b) in refused.items())
+            raise AldaError(f"{self.run_dir / 'config.yaml'} differs from the config "
+                            f"{path.name} was trained with ({shown}); a run's settings "
+                            "cannot change under it: restore config.yaml, or start a new run "
+                            "with --out")
+        step = int(saved["step"])
+        if self.cfg.train.steps < step:
+            raise AldaError(f"train.steps={self.cfg.train.steps} is below the step this run "
+                            f"has reached ({step}, {path.name}); a run is extended, never "
+                            f"shortened: give train.steps >= {step}")
+        recorded_changes = record_resume(self.run_dir, self.cfg, step)
+        if recorded_changes and not self.quiet:
+            print("alda: resuming with " + ", ".join(
+                f"{k}={b!r} (was {a!r})" for k, (a, b) in recorded_changes.items())
+                + "; recorded in config.yaml and meta.json", flush=True)
+
     def _replay_manifest(self, path: Path, saved: dict[str, Any]) -> dict[str, Any] | None:
         """The checkpoint's replay manifest with every chunk verified (DamagedChunk
         otherwise, which makes resume fall back to an older checkpoint)."""
@@ -453,7 +511,8 @@ class Trainer:
                     f"training diverged at step {self.state.step} (update "
                     f"{self.state.updates}): {key} = {value}. The last good checkpoint is "
                     f"kept in {self.checkpoints.dir}; resume from it with a lower learning "
-                    "rate or check the inputs")
+                    f"rate (alda train --resume {self.run_dir} agent.critic_lr=0.0003, say) "
+                    "or check the inputs")
 
     def _check_finite_parameters(self) -> None:
         for name, p in self.agent.named_parameters():
@@ -594,6 +653,7 @@ class Trainer:
                 signal.signal(s, h)
             self.log.close()
             self.evaluator.close()
+            self._lock.release()
 
     def _loop(self) -> dict[str, Any]:
         s, sched = self.state, self.schedule
