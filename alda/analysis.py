@@ -32,29 +32,34 @@ from alda.latent import AssociativeLatent
 
 
 def has_latents(agent: Agent) -> bool:
-    return callable(getattr(agent, "encode_stack", None))
+    return agent.provides("frame_latents")
 
 
 def has_association(agent: Agent) -> bool:
-    return isinstance(getattr(agent, "latent", None), AssociativeLatent)
+    return agent.provides("latent_model") and isinstance(agent.latent_model(),
+                                                         AssociativeLatent)
 
 
 def has_decoder(agent: Agent) -> bool:
-    return isinstance(getattr(agent, "decoder", None), torch.nn.Module)
+    return agent.provides("decode_latents")
 
 
 def has_critic(agent: Agent) -> bool:
-    return all(hasattr(agent, a) for a in ("embed_observation", "critic_projection", "critic"))
+    """The critic diagnostics read SAC's clipped double-Q critic."""
+    from alda.agents.sac import SAC
+
+    return isinstance(agent, SAC)
 
 
 def _require_latents(agent: Agent) -> None:
     if not has_latents(agent):
         from alda.agents import AGENTS
 
-        with_encoder = sorted(n for n, c in AGENTS.items() if callable(getattr(c, "encode_stack",
-                                                                              None)))
-        raise AldaError(f"alda analyze reads an agent's latents, and {agent.name} has no "
-                        f"encoder (no encode_stack); agents with one: {', '.join(with_encoder)}")
+        with_latents = sorted(n for n, c in AGENTS.items()
+                              if c.frame_latents is not Agent.frame_latents)
+        raise AldaError(f"alda analyze reads an agent's latents, and "
+                        f"{agent.missing('frame_latents')} (Agent.frame_latents); agents with "
+                        f"one: {', '.join(with_latents)}")
 
 
 @torch.no_grad()
@@ -66,14 +71,15 @@ def latents_of(agent: Agent, stacks: np.ndarray) -> dict[str, np.ndarray]:
       quantised, rectified...), where it has one;
     - `codes`: the codebook entry each latent is associated with, for an association."""
     s = torch.as_tensor(stacks, device=agent.device)
-    z_stack = torch.cat([agent.encode_stack(chunk, compiled=False) for chunk in s.split(128)])
+    z_stack = torch.cat([agent.frame_latents(chunk) for chunk in s.split(128)])
     z = z_stack[:, -1]
     out = {"z": z.cpu().numpy(), "z_stack": z_stack.flatten(1).cpu().numpy()}
-    if isinstance(getattr(agent, "latent", None), torch.nn.Module):
-        out["z_d"] = agent.latent(z).cpu().numpy()
-        out["z_d_stack"] = agent.latent(z_stack).flatten(1).cpu().numpy()
-    if has_association(agent):
-        out["codes"] = agent.latent.weights(z).argmax(-1).cpu().numpy()
+    if agent.provides("latent_model"):
+        model = agent.latent_model()
+        out["z_d"] = model(z).cpu().numpy()
+        out["z_d_stack"] = model(z_stack).flatten(1).cpu().numpy()
+        if isinstance(model, AssociativeLatent):
+            out["codes"] = model.weights(z).argmax(-1).cpu().numpy()
     return out
 
 
@@ -271,9 +277,9 @@ def critic_diagnostics(agent: Agent, data: dict[str, np.ndarray], grid: int = 21
 
 @torch.no_grad()
 def decode(agent: Agent, z_d: np.ndarray) -> np.ndarray:
-    logits = agent.decoder(torch.as_tensor(z_d, device=agent.device, dtype=torch.float32))
-    logits = logits[:, -3:]  # a decoder of whole stacks (alda_framestack): the newest frame
-    return (torch.sigmoid(logits) * 255).round().byte().cpu().numpy()
+    """The newest frames (N, 3, H, W) uint8 that (N, L) latents decode to."""
+    z = torch.as_tensor(z_d, device=agent.device, dtype=torch.float32)
+    return agent.decode_latents(z).cpu().numpy()
 
 
 def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: int = 0,
@@ -335,7 +341,7 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
         summary["psnr_db"] = float(np.mean(-10 * np.log10(mse.reshape(len(mse), -1).mean(1)
                                                           + 1e-10)))
     else:
-        skip("reconstructions", f"{agent.name} has no decoder")
+        skip("reconstructions", agent.missing("decode_latents"))
 
     if has_association(agent):
         files += _association_parts(agent, data, views, suite, at, out, summary)
@@ -459,7 +465,7 @@ def _association_parts(agent: Agent, data: dict[str, Any], views: dict[str, dict
     from alda import analysis_figures as figures
 
     files = []
-    codebook = agent.latent.codebook.detach().float().cpu().numpy()
+    codebook = agent.latent_model().codebook.detach().float().cpu().numpy()
     n_lat, n_val = codebook.shape
     # Codebook usage: how often each memory wins, per latent.
     usage = np.stack([np.bincount(data["codes"][:, j], minlength=n_val)

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from alda import rng
-from alda.agents import agent_class, config_classes, make
+from alda.agents import agent_class, agent_origin, config_classes, ensure_from_record, make
 from alda.checkpoint import CheckpointDir
 from alda.config import Config, build_dataclass, to_dict
 from alda.config import make_config as _make_config
@@ -316,6 +316,10 @@ class Trainer:
         torch.manual_seed(t.seed)
         self.rng = np.random.default_rng(t.seed)  # random seed-phase actions
 
+        if resume:  # an agent of another package: import the module the run recorded
+            ensure_from_record({"agent_name": cfg.agent_name,
+                                **_read_meta(self.run_dir).get("agent", {})},
+                               f"run {self.run_dir}")
         self.env = make_suite_env(cfg.env, cfg.env.train_suite, t.seed)
         obs_shape = self.env.observation_space.shape
         self.action_dim = int(self.env.action_space.shape[0])
@@ -356,7 +360,8 @@ class Trainer:
                        t.keep_checkpoints, t.save_buffer,
                        int(interval * self.replay.bytes_per_transition()))
             write_metadata(self.run_dir, cfg, self.device,
-                           {"allocator": allocator_state(),  # speed only: same results
+                           {"agent": agent_origin(type(self.agent)),
+                            "allocator": allocator_state(),  # speed only: same results
                             "precision": self.precision, "precision_reason": why,
                             "pretrain_updates": pretrain})
         self.log = TrainLog(self.run_dir, t.steps, self.state.step, quiet)
@@ -371,7 +376,8 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
     def _checkpoint_state(self) -> dict[str, Any]:
-        state = {"agent_name": self.cfg.agent_name, "config": to_dict(self.cfg),
+        state = {"agent_name": self.cfg.agent_name, **agent_origin(type(self.agent)),
+                 "config": to_dict(self.cfg),
                  "obs_shape": list(self.env.observation_space.shape),
                  "action_dim": self.action_dim, "agent": self.agent.train_state(),
                  **{k: v for k, v in asdict(self.state).items() if k != "elapsed"},
@@ -747,7 +753,7 @@ class Trainer:
 
         if not has_latents(self.agent):
             if not self.quiet:
-                print(f"analysis skipped: {self.agent.name} has no encoder")
+                print(f"analysis skipped: {self.agent.missing('frame_latents')}")
             return []
         train_suite = self.cfg.env.train_suite
         shifted = {s: self.evaluator.env(s) for s in self.cfg.train.eval_suites

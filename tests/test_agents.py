@@ -299,3 +299,37 @@ def test_svea_overlay_without_images_names_the_two_ways_out():
 
     with pytest.raises(AldaError, match="agent.overlay_images=PATH.*agent.augmentation=conv"):
         make_config("cpu", ["agent_name=svea"])
+
+
+def test_each_agent_declares_what_alda_analyze_reads():
+    from alda.agents.base import ANALYSIS_PARTS, Agent
+
+    full = set(ANALYSIS_PARTS)
+    expected = {"alda": full, "alda_cg": full, "alda_framestack": full, "qlae": full,
+                "bioae": full, "sac": {"frame_latents"}, "svea": {"frame_latents"},
+                "sac_ae": {"frame_latents", "decode_latents"},
+                "darla": {"frame_latents", "decode_latents"}, "repo": set()}
+    for name, parts in expected.items():
+        agent_cls = AGENTS[name]
+        declared = {p for p in ANALYSIS_PARTS
+                    if getattr(agent_cls, p) is not getattr(Agent, p)}
+        assert declared == parts, name
+
+
+def test_decoded_frames_are_images_and_darla_stores_its_decoder_once():
+    torch.manual_seed(0)
+    batch = random_batch()
+    for name, settings in (("sac_ae", {"hidden_dim": 32}),
+                           ("darla", {"hidden_dim": 32, "latent_dim": 4})):
+        agent = make(name, OBS, 2, settings)
+        z = agent.frame_latents(batch.obs)[:, -1]
+        frames = agent.decode_latents(z)
+        assert frames.dtype == torch.uint8 and frames.shape == (4, 3, 64, 64), name
+    keys = agent.state_dict().keys()
+    assert not any(k.startswith("decoder.") for k in keys)  # once, as vae.decoder.*
+    # A checkpoint of the old layout (the decoder also as `decoder.*`) still loads.
+    state = agent.train_state()
+    state["networks"] = {**state["networks"], **{
+        "decoder." + k[len("vae.decoder."):]: v for k, v in state["networks"].items()
+        if k.startswith("vae.decoder.")}}
+    make("darla", OBS, 2, {"hidden_dim": 32, "latent_dim": 4}).load_train_state(state)

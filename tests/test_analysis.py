@@ -209,12 +209,21 @@ def test_replay_pairs_frames_with_the_same_state():
 
 
 def test_agent_without_encoder_is_one_clear_error(tmp_path):
-    class NoEncoder(torch.nn.Module):
+    from alda.agents.base import Agent
+
+    class NoEncoder(Agent):  # declares none of the optional parts analyze reads
         name = "toy"
+        config_class = dict
 
         def act(self, obs, sample):
             return np.zeros(1, np.float32)
 
+        def update(self, replay, step):
+            return {}
+
+        def optimizers(self):
+            return {}
+
     env = make_env("cartpole-balance", image_size=32, action_repeat=50)
-    with pytest.raises(AldaError, match="toy has no encoder.*agents with one: .*alda"):
-        analyze(NoEncoder(), env, tmp_path, frames=5)
+    with pytest.raises(AldaError, match="toy has no per-frame latent.*agents with one: .*alda"):
+        analyze(NoEncoder((9, 32, 32), 1, None), env, tmp_path, frames=5)

@@ -109,10 +109,10 @@ def test_a_new_agent_is_one_file_through_every_public_command(tmp_path, capsys):
     assert main(["eval", str(ckpt), "--suite", "color_hard"]) == 0
     assert printed_return(capsys.readouterr().out) == pytest.approx(
         eval_row(run, 120, "color_hard"), abs=0.05)
-    # alda analyze reads latents: the toy has no encoder, one clear error says so.
+    # alda analyze reads latents: the toy has no per-frame latent, one clear error says so.
     assert main(["analyze", str(ckpt), "--out", str(tmp_path / "analysis"),
                  "--frames", "20"]) == 2
-    assert "toy has no encoder" in capsys.readouterr().err
+    assert "toy has no per-frame latent" in capsys.readouterr().err
     # alda bench: the toy's update timed in the same table (one in a fresh process).
     assert main(["bench", "--agent", "toy", "--quick", "--batch-size", "8"]) == 0
     out = capsys.readouterr().out

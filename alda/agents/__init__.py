@@ -1,14 +1,27 @@
 """Agent registry: `make(name, obs_shape, action_dim, config=None)`, `register(cls)`, and
 `load_agent(checkpoint)`, the one way an agent is rebuilt from a checkpoint.
 
-A new agent (baseline, ablation) is one file: a subclass of `alda.agents.base.Agent` (or
-of the SAC core, `alda.agents.sac.SAC`) with a config dataclass, registered here or by
-calling `register` from anywhere. It then shares the training loop, replay buffer,
-evaluation, checkpoints, `alda eval`, `alda analyze` and `alda bench`.
+A new agent (baseline, ablation, your own) is one file: a subclass of
+`alda.agents.base.Agent` (or of the SAC core, `alda.agents.sac.SAC`) with a config
+dataclass. It then shares the training loop, replay buffer, evaluation, checkpoints,
+`alda eval`, `alda analyze`, `alda bench` and `alda sweep`. The harness finds it in one of
+three ways (docs/agents.md, "Write your own agent"):
+
+- built in: registered below;
+- an installed package that declares it in the entry-point group `alda.agents`
+  (`toy = "mypkg.toy:ToyAgent"` under `[project.entry-points."alda.agents"]`): found by
+  name on first use, no flag needed;
+- a module that calls `register` when imported: `--import mypkg.toy` on any command (or
+  `imports:` in a sweep file).
+
+A checkpoint records the agent's module and class, so `alda eval CKPT` and `--resume`
+import it again without flags where it is importable, and say what to install or import
+where it is not.
 """
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,23 +59,114 @@ for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SA
     register(_cls)
 
 
+ENTRY_POINT_GROUP = "alda.agents"
+
+
+def _from_entry_points(name: str) -> type[Agent] | None:
+    """The agent an installed package declares as `name` in the `alda.agents` group."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name != name:
+            continue
+        try:
+            cls = ep.load()
+        except Exception as exc:  # the package's import failed: say which and why
+            raise AldaError(f"agent {name!r} is declared by entry point {ep.value!r} (group "
+                            f"{ENTRY_POINT_GROUP}), which fails to import: "
+                            f"{type(exc).__name__}: {exc}") from None
+        if not (isinstance(cls, type) and issubclass(cls, Agent)):
+            raise AldaError(f"entry point {name} = {ep.value!r} (group {ENTRY_POINT_GROUP}) "
+                            "is not an alda Agent subclass")
+        if getattr(cls, "name", None) != name:
+            raise AldaError(f"entry point {name} = {ep.value!r} names a class whose `name` is "
+                            f"{getattr(cls, 'name', None)!r}; the two must agree")
+        return register(cls)
+    return None
+
+
+def import_agent_modules(modules: list[str] | tuple[str, ...]) -> None:
+    """Import the modules that register agents (`--import MODULE`), one clear error for a
+    module that cannot be imported."""
+    import importlib
+
+    for module in modules:
+        try:
+            importlib.import_module(module)
+        except Exception as exc:
+            raise AldaError(f"--import {module}: cannot import it ({type(exc).__name__}: "
+                            f"{exc}); is it on PYTHONPATH or installed?") from None
+
+
+def entry_point_names() -> list[str]:
+    """Agent names installed packages declare (not yet imported)."""
+    from importlib.metadata import entry_points
+
+    return sorted(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))
+
+
 def agent_class(name: str) -> type[Agent]:
     if name not in AGENTS:
-        raise AldaError(f"unknown agent {name!r}; accepted: {', '.join(sorted(AGENTS))}")
+        cls = _from_entry_points(name)
+        if cls is not None:
+            return cls
+        accepted = sorted(set(AGENTS) | set(entry_point_names()))
+        raise AldaError(f"unknown agent {name!r}; accepted: {', '.join(accepted)} (an agent "
+                        f"of another package: install it with an entry point in group "
+                        f"{ENTRY_POINT_GROUP}, or --import the module that registers it)")
     return AGENTS[name]
 
 
 def ensure_registered(name: str, module: str) -> None:
-    """In a fresh process (evaluation workers, bench's default-allocator runs): import the
-    module that registers agent `name` if it is not a built-in one."""
-    if name not in AGENTS:
+    """In a fresh process (evaluation workers, bench's default-allocator runs, Ray
+    workers): import the module that registers agent `name` if it is not known yet."""
+    if name not in AGENTS and _from_entry_points(name) is None:
         import importlib
 
         importlib.import_module(module)
 
 
+def agent_origin(cls: type[Agent]) -> dict[str, str]:
+    """What a checkpoint records of where its agent lives."""
+    return {"agent_module": cls.__module__, "agent_class": cls.__qualname__}
+
+
+def ensure_from_record(record: dict[str, Any], where: str) -> None:
+    """Make the agent a checkpoint (or run) recorded importable again: by name, by entry
+    point, else by importing its recorded module; one error saying what to install or
+    import when none works."""
+    name = str(record.get("agent_name"))
+    if name in AGENTS or _from_entry_points(name) is not None:
+        return
+    module, cls_name = record.get("agent_module"), record.get("agent_class")
+    if module:
+        import importlib
+
+        try:
+            importlib.import_module(module)
+        except Exception as exc:
+            raise AldaError(f"{where} was written by agent {name!r} (class {cls_name} in "
+                            f"module {module}), which cannot be imported here "
+                            f"({type(exc).__name__}: {exc}): install the package that "
+                            f"provides it, or put it on PYTHONPATH and pass --import "
+                            f"{module}") from None
+        if name in AGENTS:
+            return
+    hint = (f" (class {cls_name} in module {module}, which registers no agent of that "
+            "name)" if module else "")
+    raise AldaError(f"{where} was written by agent {name!r}{hint}, which is not registered "
+                    "here: install the package that provides it (entry point group "
+                    f"{ENTRY_POINT_GROUP}) or pass --import MODULE")
+
+
 def config_classes() -> dict[str, type]:
-    """{agent name: its config dataclass}, what `alda.config` validates agent keys with."""
+    """{agent name: its config dataclass}, what `alda.config` validates agent keys with:
+    the registered agents and those installed packages declare (an entry point that fails
+    to import is left out here; naming that agent gives its error)."""
+    for name in entry_point_names():
+        if name not in AGENTS:
+            with contextlib.suppress(AldaError):
+                _from_entry_points(name)
     return {name: cls.config_class for name, cls in AGENTS.items()}
 
 
@@ -92,6 +196,8 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
     from alda.checkpoint import load_checkpoint
 
     state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint, device)
+    ensure_from_record(state, str(checkpoint) if not isinstance(checkpoint, dict)
+                       else "checkpoint")
     cfg = build_dataclass(Config, state["config"])
     cls = agent_class(state["agent_name"])
     agent = cls(tuple(state["obs_shape"]), state["action_dim"],
@@ -106,5 +212,7 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
     return LoadedAgent(agent, cfg, state)
 
 
-__all__ = ["AGENTS", "Agent", "ALDAConfig", "LoadedAgent", "SAC", "SACALDA", "SACConfig",
-           "agent_class", "config_classes", "ensure_registered", "load_agent", "make", "register"]
+__all__ = ["AGENTS", "ENTRY_POINT_GROUP", "Agent", "ALDAConfig", "LoadedAgent", "SAC",
+           "SACALDA", "SACConfig", "agent_class", "agent_origin", "config_classes",
+           "ensure_from_record", "ensure_registered", "import_agent_modules", "load_agent",
+           "make", "register"]

@@ -90,6 +90,36 @@ class Agent(nn.Module, abc.ABC):
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         """Every optimiser by name (for checkpoints)."""
 
+    # ------------------------------------------- what `alda analyze` reads (optional)
+    # An agent overrides those it has; `provides` says which. The defaults say "not
+    # available", and `alda analyze` skips that part and lists why.
+    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
+        """uint8 stacks (B, 3k, H, W) -> the latents the agent computes per frame,
+        (B, k, L), oldest frame first (an agent that encodes the whole stack: (B, 1, L))."""
+        raise NotImplementedError(f"{self.name} has no per-frame latent")
+
+    def latent_model(self) -> nn.Module:
+        """The module that maps those latents to what the heads read (ALDA's association,
+        QLAE's quantisation, BioAE's rectification), applied per latent vector."""
+        raise NotImplementedError(f"{self.name} has no latent model")
+
+    def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
+        """(N, L) latents (after the latent model, where there is one) -> the newest
+        frame they decode to, uint8 (N, 3, H, W)."""
+        raise NotImplementedError(f"{self.name} has no decoder")
+
+    def provides(self, part: str) -> bool:
+        """Whether this agent implements the optional method `part`."""
+        if part not in ANALYSIS_PARTS:
+            raise ValueError(f"unknown part {part!r}; parts: {', '.join(ANALYSIS_PARTS)}")
+        return getattr(type(self), part) is not getattr(Agent, part)
+
+    def missing(self, part: str) -> str:
+        """Why `part` is not available (for what alda analyze lists as skipped)."""
+        return {"frame_latents": f"{self.name} has no per-frame latent",
+                "latent_model": f"{self.name} has no latent model",
+                "decode_latents": f"{self.name} has no decoder"}[part]
+
     def train_state(self) -> dict[str, Any]:
         return {"networks": self.state_dict(),
                 "optimizers": {k: o.state_dict() for k, o in self.optimizers().items()}}
@@ -98,6 +128,9 @@ class Agent(nn.Module, abc.ABC):
         self.load_state_dict(state["networks"])
         for k, opt in self.optimizers().items():
             opt.load_state_dict(state["optimizers"][k])
+
+
+ANALYSIS_PARTS = ("frame_latents", "latent_model", "decode_latents")
 
 
 @contextlib.contextmanager

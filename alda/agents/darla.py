@@ -137,7 +137,6 @@ class DARLA(SAC):
         c = config
         self.frames = obs_shape[0] // 3
         self.vae = BetaVAE(obs_shape[-1], c.latent_dim, c.vae_hidden)
-        self.decoder = self.vae.decoder  # what `alda analyze` decodes latents with
         if c.vae_from:
             self.vae.load_state_dict(stage_one_model(c.vae_from))
         # Stage 2 trains nothing of the beta-VAE: the critic's optimiser gets none of it.
@@ -183,6 +182,19 @@ class DARLA(SAC):
 
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
         return self.encode_stack(obs).flatten(1)
+
+    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encode_stack(obs)
+
+    @torch.no_grad()
+    def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
+        return (torch.sigmoid(self.vae.decoder(z.float())) * 255).round().byte()
+
+    def load_train_state(self, state: dict) -> None:
+        # Checkpoints written before the beta-VAE's decoder was stored once held it twice
+        # (also as `decoder.*`): the same tensors, dropped here.
+        networks = {k: v for k, v in state["networks"].items() if not k.startswith("decoder.")}
+        super().load_train_state({**state, "networks": networks})
 
     def embed(self, batch: Batch, role: str) -> torch.Tensor:
         return self.embed_observation(batch.next_obs if role in ("next", "target")

@@ -68,6 +68,9 @@ class PixelSAC(SAC):
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
         return self.history_encoder(self.encode_stack(obs, compiled=False))
 
+    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encode_stack(obs, compiled=False)
+
     def embed(self, batch: Batch, role: str) -> torch.Tensor:
         if role == "target":
             return self.history_encoder_target(self.encode_stack(batch.next_obs, target=True))

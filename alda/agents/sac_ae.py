@@ -148,6 +148,15 @@ class SACAE(SAC):
         (B, 1, feature_dim): what `alda analyze` scores against the state."""
         return self.feature(obs, target)[:, None]
 
+    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encode_stack(obs)
+
+    def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
+        """The critic's features -> the newest frame: the decoder reconstructs the
+        centred 5-bit stack (`dequantised_target`), so + 0.5 is back in [0, 1]."""
+        x = self.decoder(z.float())[:, -3:] + 0.5
+        return (x.clamp(0, 1) * 255).round().byte()
+
     def embed(self, batch: Batch, role: str) -> torch.Tensor:
         """The shared convolutional features; the core applies each head's readout."""
         if role == "target":

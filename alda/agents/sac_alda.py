@@ -191,6 +191,17 @@ class SACALDA(SAC):
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
         return self.embed_latents(self.encode_stack(obs, compiled=False))
 
+    # What `alda analyze` reads: the encoder's latents, the association, the decoder.
+    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encode_stack(obs, compiled=False)
+
+    def latent_model(self) -> torch.nn.Module:
+        return self.latent
+
+    def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
+        logits = self.decoder(z.float())[:, -3:]  # a whole-stack decoder: the newest frame
+        return (torch.sigmoid(logits) * 255).round().byte()
+
     def encode(self, batch: Batch) -> Latents:
         k, b = self.frame_stack, batch.obs.shape[0]
         frames = batch.obs.view(b, k, 3, *batch.obs.shape[-2:])

@@ -126,6 +126,9 @@ class SVEA(SAC):
         projection = self.critic_projection_target if target else self.critic_projection
         return projection(cnn(obs))[:, None]
 
+    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encode_stack(obs)
+
     def embed(self, views: Views, role: str) -> torch.Tensor:
         if role == "target":
             return self.cnn_target(views.next_obs)
