@@ -17,7 +17,11 @@ writing, unfinished ones resume from their checkpoints (`alda train --resume`), 
 is only started by whoever holds its lease (`ROOT/.leases/<name>.json`: host, pid and a
 heartbeat), so a run still alive elsewhere is never started twice while a dead one's
 stale lease does not block it. A run that fails is retried up to `max_retries` times,
-then reported with its last log lines while the others go on.
+then reported with its last log lines while the others go on. A directory at a grid
+point's path is adopted (skipped as done, resumed) only when its config.yaml is that grid
+point's config, up to the keys a resume may change; one of another config (another seed, a
+run placed there by hand) is reported as a mismatch and left untouched, and the sweep
+exits non-zero.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import difflib
 import hashlib
 import itertools
 import json
+import math
 import os
 import re
 import shutil
@@ -34,7 +39,7 @@ import socket
 import threading
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -53,11 +58,13 @@ HEARTBEAT_S = 15.0
 # ------------------------------------------------------------------------ the sweep file
 @dataclass
 class RunSpec:
-    """One grid point: its directory name and the config overrides that make it."""
+    """One grid point: its directory name, the config overrides that make it and (once
+    validated) the resolved config they make, as its run's config.yaml holds it."""
 
     name: str
     preset: str
     overrides: list[str]
+    config: dict[str, Any] = field(default_factory=dict, repr=False)
 
 
 @dataclass
@@ -74,10 +81,37 @@ class Sweep:
         self.digest = hashlib.sha256(self.text.encode()).hexdigest()
 
 
-def _unknown(kind: str, key: str, accepted: tuple[str, ...] | list[str]) -> AldaError:
-    close = difflib.get_close_matches(key, accepted, n=1)
+def _unknown(kind: str, key: Any, accepted: tuple[str, ...] | list[str]) -> AldaError:
+    close = difflib.get_close_matches(str(key), accepted, n=1)
     hint = f" (did you mean {close[0]}?)" if close else ""
-    return AldaError(f"unknown {kind} {key!r}{hint}; accepted: {', '.join(accepted)}")
+    return AldaError(f"unknown {kind} {str(key)!r}{hint}; accepted: {', '.join(accepted)}")
+
+
+def _shown(value: Any) -> str:
+    """A value of the sweep file as one line, strings quoted: `"abc"`, `[1, 2]`."""
+    return json.dumps(value, default=str)
+
+
+def _mapping(data: dict[str, Any], key: str, accepted: str) -> dict[Any, Any]:
+    """Sweep key `key`, which must be a mapping (absent or null: an empty one)."""
+    value = data.get(key)
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise AldaError(f"sweep key {key!r} must be a mapping ({accepted}), got {_shown(value)}")
+    return value
+
+
+def _number(value: Any, where: str, accepted: str, *, whole: bool = False,
+            low: float = 0.0, strict: bool = False) -> Any:
+    """`value` if it is a finite number (a whole one with `whole`) above `low` (or at it,
+    unless `strict`); else an AldaError naming `where`, the value and `accepted`."""
+    ok = isinstance(value, int) if whole else isinstance(value, (int, float))
+    ok = ok and not isinstance(value, bool) and math.isfinite(value) and (
+        value > low if strict else value >= low)
+    if not ok:
+        raise AldaError(f"{where} must be {accepted}, got {_shown(value)}")
+    return value
 
 
 def _as_list(value: Any, key: str) -> list[Any]:
@@ -115,59 +149,88 @@ def _run_name(point: dict[str, Any], short: dict[str, str]) -> str:
 
 
 def load_sweep(path: str | Path) -> Sweep:
-    """Read and validate a sweep file: every key, every run's config, every task and
-    agent. Raises one AldaError naming the first problem; nothing is started."""
+    """Read and validate a sweep file: every key and value, every run's config, every
+    task and agent, and that no two grid points make one config. Raises one AldaError
+    naming the first problem (the key, its value and what is accepted); nothing is
+    started."""
     path = Path(path)
     if not path.is_file():
         raise AldaError(f"sweep file not found: {path}")
-    text = path.read_text()
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AldaError(f"cannot read the sweep file {path}: {exc}") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise AldaError(f"{path} is not valid YAML: {str(exc).splitlines()[0]}") from None
     if not isinstance(data, dict):
-        raise AldaError(f"{path}: a sweep file is a mapping of {', '.join(SWEEP_KEYS)}")
+        got = "an empty file" if data is None else \
+            "a list" if isinstance(data, list) else _shown(data)
+        raise AldaError(f"{path}: a sweep file is a mapping of {', '.join(SWEEP_KEYS)}; "
+                        f"got {got}")
     for key in data:
         if key not in SWEEP_KEYS:
             raise _unknown("sweep key", key, SWEEP_KEYS)
-    resources = data.get("resources") or {}
-    budget = data.get("budget") or {}
+    resources = _mapping(data, "resources", "cpus and gpus of one run, e.g. {cpus: 2, "
+                                            "gpus: 0.5}")
+    budget = _mapping(data, "budget", "steps and time_limit_min of one run, e.g. "
+                                      "{steps: 100000}")
     for key in resources:
         if key not in RESOURCE_KEYS:
             raise _unknown("resource", key, RESOURCE_KEYS)
     for key in budget:
         if key not in BUDGET_KEYS:
             raise _unknown("budget key", key, BUDGET_KEYS)
-    cpus, gpus = float(resources.get("cpus", 1)), float(resources.get("gpus", 0))
-    if cpus <= 0 or gpus < 0 or (gpus > 1 and gpus != int(gpus)):
-        raise AldaError(f"resources: cpus must be > 0 and gpus >= 0 (a fraction only below "
-                        f"1), got cpus={cpus:g}, gpus={gpus:g}")
-    max_retries = int(data.get("max_retries", 2))
-    if max_retries < 0:
-        raise AldaError(f"max_retries must be >= 0, got {max_retries}")
+    cpus = float(_number(resources.get("cpus", 1), "resources.cpus", "a number > 0",
+                         strict=True))
+    gpus = float(_number(resources.get("gpus", 0), "resources.gpus",
+                         "a number >= 0 (a fraction only below 1)"))
+    if gpus > 1 and gpus != int(gpus):
+        raise AldaError(f"resources.gpus must be a number >= 0 (a fraction only below 1), "
+                        f"got {gpus:g}")
+    if "steps" in budget:
+        _number(budget["steps"], "budget.steps", "a whole number of agent steps >= 1",
+                whole=True, low=1)
+    if "time_limit_min" in budget:
+        _number(budget["time_limit_min"], "budget.time_limit_min",
+                "a number of minutes >= 0 (0: no limit)")
+    max_retries = _number(data.get("max_retries", 2), "max_retries",
+                          "a whole number >= 0", whole=True)
 
     axes: dict[str, list[Any]] = {}
+    labels: dict[str, str] = {}  # config key -> the sweep key that lists its values
     for key, config_key in (("tasks", "env.task"), ("agents", "agent_name"),
                             ("seeds", "train.seed")):
         if key in data:
-            axes[config_key] = _as_list(data[key], key)
-    for key, values in (data.get("grid") or {}).items():
+            axes[config_key], labels[config_key] = _as_list(data[key], key), key
+            for value in axes[config_key]:
+                if isinstance(value, (list, dict)) or value is None:
+                    raise AldaError(f"sweep key {key!r} lists {_shown(value)}; each entry "
+                                    f"is one {key[:-1]} (a name or number)")
+    grid = _mapping(data, "grid", "config keys to lists of values, e.g. "
+                                  "{agent.beta: [1, 10]}")
+    for key, values in grid.items():
         axes[str(key)] = _as_list(values, f"grid.{key}")
-    settings = data.get("settings") or {}
-    if not isinstance(settings, dict):
-        raise AldaError("sweep key 'settings' is a mapping of config keys to values")
+        labels[str(key)] = f"grid.{key}"
+    settings = _mapping(data, "settings", "config keys to values, e.g. "
+                                          "{train.batch_size: 128}")
     shared = [f"{k}={_value_text(_expand(v, f'settings.{k}'))}" for k, v in settings.items()]
     shared += [f"train.{k}={v}" for k, v in budget.items()]
     per_agent = data.get("agent_settings") or {}
     if not isinstance(per_agent, dict) or not all(isinstance(v, dict)
                                                   for v in per_agent.values()):
-        raise AldaError("sweep key 'agent_settings' maps agent names to config settings")
+        raise AldaError("sweep key 'agent_settings' maps agent names to config settings, "
+                        f"e.g. {{svea: {{agent.shift_pad: 2}}}}; got {_shown(per_agent)}")
     for agent in per_agent:
         if str(agent) not in [str(a) for a in axes.get("agent_name", [])]:
             raise AldaError(f"agent_settings names {agent!r}, which is not among the sweep's "
                             "agents")
     threads = max(1, int(cpus))
     preset = data.get("preset", "cpu")
+    if not isinstance(preset, (str, dict)):
+        raise AldaError("sweep key 'preset' is a preset name or file, or a mapping of agents "
+                        f"to presets; got {_shown(preset)}")
     if isinstance(preset, dict):  # each agent's own preset (its agent-specific settings)
         agents = [str(a) for a in axes.get("agent_name", [])]
         missing = [a for a in agents if a not in preset]
@@ -178,9 +241,9 @@ def load_sweep(path: str | Path) -> Sweep:
     short = {k: k.rsplit(".", 1)[-1] for k in axes}
     if len(set(short.values())) < len(short):  # two keys end alike: name them in full
         short = {k: k for k in axes}
-    runs = []
-    for combo in itertools.product(*axes.values()) if axes else [()]:
-        point = dict(zip(axes, combo))
+    runs, points = [], []
+    for picks in itertools.product(*(list(enumerate(v)) for v in axes.values())):
+        point = {k: value for k, (_, value) in zip(axes, picks)}
         own = per_agent.get(point.get("agent_name"), {})
         overrides = shared + [f"{k}={_value_text(_expand(v, f'agent_settings.{k}'))}"
                               for k, v in own.items()]
@@ -194,27 +257,88 @@ def load_sweep(path: str | Path) -> Sweep:
                                 f"task {task}; it has {', '.join(map(str, chosen))}")
             chosen = chosen[task]
         runs.append(RunSpec(_run_name(point, short) or "run", str(chosen), overrides))
-    _validate_runs(runs)
+        points.append({k: pick for k, pick in zip(axes, picks)})
+    _validate_runs(runs, points, labels)
     return Sweep(str(data.get("name", path.stem)), runs, cpus, gpus, max_retries, text)
 
 
-def _validate_runs(runs: list[RunSpec]) -> None:
+def _canonical(value: Any) -> Any:
+    """`value` with ints and floats alike (10 == 10.0), for comparing configs by text."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, (list, tuple)):
+        return [_canonical(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _canonical(v) for k, v in value.items()}
+    return str(value)
+
+
+def _flat(config: dict[str, Any]) -> dict[str, Any]:
+    """A config as written to config.yaml, one level down: {"train.seed": 1, ...}."""
+    out = {}
+    for key, value in config.items():
+        if isinstance(value, dict) and key in ("env", "train", "agent"):
+            out.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            out[str(key)] = value
+    return out
+
+
+def _same_config(a: RunSpec, b: RunSpec, pa: dict[str, tuple[int, Any]],
+                 pb: dict[str, tuple[int, Any]], labels: dict[str, str]) -> AldaError:
+    """The error for two grid points whose validated configs are equal; `pa` and `pb` map
+    each axis to the (position, value) each point took from its list."""
+    flat = _flat(a.config)
+    parts = []
+    for key in (k for k in pa if pa[k][0] != pb[k][0]):
+        (_, va), (_, vb) = pa[key], pb[key]
+        found = [k for k in flat if k == key or k.endswith("." + key)]
+        where = f" ({found[0]}={_value_text(flat[found[0]])})" if len(found) == 1 else ""
+        parts.append(f"{labels.get(key, key)} lists {_shown(va)} twice" if _shown(va) ==
+                     _shown(vb) else f"{labels.get(key, key)} lists {_shown(va)} and "
+                     f"{_shown(vb)}, one value once validated{where}")
+    return AldaError(f"{'; '.join(parts) or 'two grid points are one config'}: grid points "
+                     f"{a.name} and {b.name} would be two runs of one config; list each "
+                     "value once")
+
+
+def _validate_runs(runs: list[RunSpec],
+                   points: list[dict[str, tuple[int, Any]]] | None = None,
+                   labels: dict[str, str] | None = None) -> None:
+    """Build each run's config as `execute_run` will (kept in `RunSpec.config`), check its
+    task, and refuse two grid points of one config or of one directory name."""
+    from alda.config import to_dict
     from alda.envs.dmc import parse_task
     from alda.train import make_config
 
-    names = [r.name for r in runs]
-    if len(set(names)) < len(names):
-        raise AldaError("two grid points would share a run directory name: "
-                        f"{sorted(n for n in set(names) if names.count(n) > 1)[0]}")
+    points = points or [{} for _ in runs]
     tasks = set()
-    for r in runs:
+    seen: dict[str, int] = {}
+    for i, r in enumerate(runs):
         try:
             cfg = make_config(r.preset, r.overrides)
         except AldaError as exc:
             raise AldaError(f"run {r.name}: {exc}") from None
+        r.config = _as_written(to_dict(cfg))
         tasks.add(cfg.env.task)
+        key = json.dumps(_canonical(r.config), sort_keys=True)
+        if key in seen:
+            j = seen[key]
+            raise _same_config(runs[j], r, points[j], points[i], labels or {})
+        seen[key] = i
+    names = [r.name for r in runs]
+    if len(set(names)) < len(names):
+        raise AldaError("two grid points would share a run directory name: "
+                        f"{sorted(n for n in set(names) if names.count(n) > 1)[0]}")
     for task in sorted(tasks):
         parse_task(task)
+
+
+def _as_written(config: dict[str, Any]) -> dict[str, Any]:
+    """A config dict as config.yaml holds it (what reading the file back gives)."""
+    return yaml.safe_load(yaml.safe_dump(config, sort_keys=False))
 
 
 # ------------------------------------------------------------------------ run directories
@@ -230,8 +354,78 @@ def run_state(run: Path) -> str:
     return "new"
 
 
+def config_differences(recorded: dict[str, Any], expected: dict[str, Any]
+                       ) -> list[tuple[str, Any, Any]]:
+    """(key, recorded value, grid point's value) for each config key where a run's
+    config.yaml differs from its grid point's config, leaving out the keys a resume may
+    change (alda.rundir.resume_overridable, what `alda train --resume` accepts:
+    RESUME_OVERRIDABLE such as train.steps, train.threads and train.device, and the agent's
+    learning rates). A key one side lacks has the value ABSENT there."""
+    from alda.rundir import resume_overridable
+
+    have, want = _flat(recorded), _flat(expected)
+    out = []
+    for key in [*want, *(k for k in have if k not in want)]:
+        if resume_overridable(key):
+            continue
+        a, b = have.get(key, ABSENT), want.get(key, ABSENT)
+        if _canonical(a) != _canonical(b):
+            out.append((key, a, b))
+    return out
+
+
+ABSENT = "(absent)"
+
+
+def config_mismatch(run: Path, expected: dict[str, Any]) -> list[tuple[str, Any, Any]]:
+    """Why the run directory at a grid point's path is not that grid point's run: the
+    differences between its config.yaml and `expected` (the grid point's config as
+    config.yaml holds it, RunSpec.config), or ("config.yaml", why, ABSENT) where a
+    finished or checkpointed directory has no readable one. Empty when it may be adopted:
+    its config matches, or it holds no run yet (new, or an attempt killed before its
+    config.yaml, which is moved aside as before)."""
+    state = run_state(run)
+    if state == "new":
+        return []
+    try:
+        recorded = yaml.safe_load((run / "config.yaml").read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        if state == "aborted":
+            return []
+        why = "missing" if isinstance(exc, FileNotFoundError) else \
+            f"unreadable ({type(exc).__name__})"
+        return [("config.yaml", why, ABSENT)]
+    if not isinstance(recorded, dict):
+        return [("config.yaml", f"not a mapping but {_shown(recorded)}", ABSENT)]
+    return config_differences(recorded, expected)
+
+
+def describe_mismatch(differences: list[tuple[str, Any, Any]], limit: int = 0) -> str:
+    """`train.seed: 2 in the run, 1 in the sweep; ...` (the first `limit` keys, 0: all)."""
+    shown = differences[:limit] if limit else differences
+    text = "; ".join(f"config.yaml {a}" if k == "config.yaml" else
+                     f"{k}: {_shown(a)} in the run, {_shown(b)} in the sweep"
+                     for k, a, b in shown)
+    return text + (f"; and {len(differences) - limit} more" if len(shown) < len(differences)
+                   else "")
+
+
 def check_root(root: Path, sweep: Sweep) -> None:
-    """ROOT holds this sweep's runs or nothing yet; another sweep file's is refused."""
+    """ROOT is a folder this process may create or write in, and holds this sweep's runs
+    or nothing yet; a file, a path under a file and another sweep file's root are
+    refused."""
+    if root.is_symlink() and not root.exists():
+        raise AldaError(f"--out {root} is a broken symbolic link; a sweep's root is a folder")
+    if root.exists() and not root.is_dir():
+        raise AldaError(f"--out {root} is a file, not a folder; a sweep's root is a folder "
+                        "of its own (one run directory per grid point)")
+    existing = root
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise AldaError(f"--out {root} lies under {existing}, which is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise AldaError(f"--out {root}: no permission to write in {existing}")
     saved = root / "sweep.yaml"
     if saved.is_file():
         if hashlib.sha256(saved.read_bytes()).hexdigest() != sweep.digest:
@@ -347,9 +541,11 @@ class Lease:
 # ------------------------------------------------------------------------- one run (task)
 def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     """Run one grid point to its end, in this process: a new run, or `--resume` of an
-    unfinished one. Returns {"status": done | busy | stopped}; raises when training
-    fails (the driver retries)."""
+    unfinished one. Returns {"status": done | busy | stopped | mismatch}, mismatch with
+    "differences" (config_mismatch: the directory at the grid point's path holds a run of
+    another config, left untouched); raises when training fails (the driver retries)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from alda.config import to_dict
     from alda.runtime import tune_allocator
     from alda.train import Trainer, make_config, resume_config
 
@@ -362,6 +558,10 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     log = root_dir / ".logs" / f"{name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     try:
+        cfg = make_config(spec["preset"], spec["overrides"])
+        differences = config_mismatch(run, _as_written(to_dict(cfg)))
+        if differences:
+            return {"status": "mismatch", "differences": differences}
         state = run_state(run)
         if state == "done":
             return {"status": "done"}
@@ -379,7 +579,7 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
                         aside.parent.mkdir(parents=True, exist_ok=True)
                         shutil.move(str(run), str(aside))
                         print(f"moved the unfinished attempt without a checkpoint to {aside}")
-                    trainer = Trainer(make_config(spec["preset"], spec["overrides"]), run)
+                    trainer = Trainer(cfg, run)
                 result = trainer.run()
             except Exception as exc:  # into the run's log, for the driver's report
                 print(f"alda: error: {type(exc).__name__}: {exc}", flush=True)
@@ -419,18 +619,28 @@ def last_lines(path: Path, n: int = 10) -> list[str]:
 
 @dataclass
 class Status:
-    state: str = "queued"  # queued, running, waiting (alive elsewhere), done, failed
+    # queued, running, waiting (alive elsewhere), done, failed, or mismatch (the directory
+    # at its path holds a run of another config: not counted, resumed or touched)
+    state: str = "queued"
     attempts: int = 0
     error: str = ""
+    differences: list[tuple[str, Any, Any]] = field(default_factory=list)
+
+
+STATES = ("queued", "running", "waiting", "done", "failed", "mismatch")
 
 
 def progress_table(root: Path, sweep: Sweep, status: dict[str, Status]) -> str:
-    counts = {s: sum(1 for x in status.values() if x.state == s)
-              for s in ("queued", "running", "waiting", "done", "failed")}
+    counts = {s: sum(1 for x in status.values() if x.state == s) for s in STATES}
     lines = [f"sweep {sweep.name}: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v),
              f"{'run':<44} {'state':<8} {'step':>7} {'steps/s':>8}  latest evaluation"]
     for spec in sweep.runs:
-        st, p = status[spec.name], run_progress(root / spec.name)
+        st = status[spec.name]
+        if st.state == "mismatch":  # another run's progress is not this grid point's
+            lines.append(f"{spec.name[:44]:<44} {st.state:<8} {'-':>7} {'-':>8}  config "
+                         f"differs: {describe_mismatch(st.differences, 3)}")
+            continue
+        p = run_progress(root / spec.name)
         evals = ", ".join(f"{k} {v:.1f}" for k, v in (p.get("eval") or {}).items())
         step = str(p["step"]) if "step" in p else "-"
         rate = f"{p['steps_per_s']:.2f}" if "steps_per_s" in p else "-"
@@ -442,7 +652,11 @@ def progress_table(root: Path, sweep: Sweep, status: dict[str, Status]) -> str:
 # -------------------------------------------------------------------------------- driver
 def run_sweep(path: str | Path, root: str | Path, address: str | None = None,
               refresh_s: float = 30.0, report: bool = True) -> int:
-    """Validate, then run every unfinished grid point on Ray; 0 when all are done."""
+    """Validate, then run every unfinished grid point on Ray; 0 when all are done, 1 when
+    some failed or could not be adopted (a run of another config at its path)."""
+    if isinstance(refresh_s, bool) or not isinstance(refresh_s, (int, float)) or \
+            not math.isfinite(refresh_s) or refresh_s <= 0:
+        raise AldaError(f"--refresh must be a number of seconds > 0, got {refresh_s}")
     sweep = load_sweep(path)
     root = Path(root)
     check_root(root, sweep)
@@ -480,9 +694,27 @@ def _drive(ray: Any, root: Path, sweep: Sweep, refresh_s: float, report: bool) -
         futures[task.remote(str(root), {"name": name, "preset": spec.preset,
                                         "overrides": spec.overrides})] = name
 
+    def skip_done(name: str) -> None:
+        """Count a finished run as done; a stale lease left by a worker killed between the
+        run's summary and its release goes (the run itself is not opened)."""
+        status[name].state = "done"
+        lease = root / ".leases" / f"{name}.json"
+        if lease.exists() and Lease.holder(lease) is None:
+            with contextlib.suppress(OSError):
+                lease.unlink()
+
+    def adoptable(name: str) -> bool:
+        """False (and the state mismatch) where ROOT/<name> holds a run of another config."""
+        differences = config_mismatch(root / name, specs[name].config)
+        if differences:
+            status[name].state, status[name].differences = "mismatch", differences
+        return not differences
+
     for name in specs:
+        if not adoptable(name):
+            continue
         if run_state(root / name) == "done":
-            status[name].state = "done"  # skipped: never opened for writing
+            skip_done(name)  # skipped: never opened for writing
         elif Lease.holder(root / ".leases" / f"{name}.json") is not None:
             status[name].state, retry_at[name] = "waiting", time.time()
         else:
@@ -507,6 +739,9 @@ def _drive(ray: Any, root: Path, sweep: Sweep, refresh_s: float, report: bool) -
                 continue
             if result["status"] == "done":
                 status[name].state = "done"
+            elif result["status"] == "mismatch":  # placed there while it was queued
+                status[name].state = "mismatch"
+                status[name].differences = list(result["differences"])
             elif result["status"] == "busy":  # alive elsewhere: look again later
                 status[name].state, retry_at[name] = "waiting", time.time() + 10
                 status[name].attempts -= 1
@@ -515,8 +750,10 @@ def _drive(ray: Any, root: Path, sweep: Sweep, refresh_s: float, report: bool) -
         for name, when in list(retry_at.items()):
             if time.time() >= when:
                 del retry_at[name]
-                if run_state(root / name) == "done":
-                    status[name].state = "done"
+                if not adoptable(name):
+                    pass
+                elif run_state(root / name) == "done":
+                    skip_done(name)
                 elif Lease.holder(root / ".leases" / f"{name}.json") is None:
                     submit(name)
                 else:
@@ -530,11 +767,28 @@ def _drive(ray: Any, root: Path, sweep: Sweep, refresh_s: float, report: bool) -
         print(f"\nrun {name} failed after {status[name].attempts} attempts: "
               f"{status[name].error}\nlast lines of {root / '.logs' / (name + '.log')}:")
         print("\n".join("  " + line for line in last_lines(root / ".logs" / f"{name}.log")))
+    mismatched = [n for n, s in status.items() if s.state == "mismatch"]
+    for name in mismatched:
+        print(f"\nrun {name} not adopted: {root / name} holds a run of another config "
+              f"({describe_mismatch(status[name].differences)}); it was not counted, resumed "
+              "or touched: move it out of the sweep's root to run this grid point there")
     done = [root / n for n, s in status.items() if s.state == "done"]
+    reported = ""
     if report and done:
         from alda.report import report as write_report
 
-        write_report([str(p) for p in done], root / "report")
-        print(f"report over {len(done)} runs: {root / 'report' / 'report.md'}")
-    print(f"sweep {sweep.name}: {len(done)} done, {len(failed)} failed")
-    return 0 if not failed else 1
+        try:
+            result = write_report([str(p) for p in done], root / "report")
+        except AldaError as exc:
+            print(f"\nno report: {exc}")
+            reported = ", no report"
+        else:
+            counted = int(result.get("runs", len(done)))  # the runs its tables hold
+            left = f" ({len(done) - counted} of the {len(done)} done runs left out, see " \
+                "report.md)" if counted < len(done) else ""
+            print(f"report over {counted} run{'s' * (counted != 1)}{left}: "
+                  f"{root / 'report' / 'report.md'}")
+            reported = f", {counted} in the report"
+    print(f"sweep {sweep.name}: {len(done)} done, {len(failed)} failed, {len(mismatched)} "
+          f"mismatch{reported}")
+    return 0 if not failed and not mismatched else 1

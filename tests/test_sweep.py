@@ -1,5 +1,6 @@
-"""alda sweep: validation before anything starts, leases, and sweeps/smoke.yaml on a local
-Ray instance killed midway (driver and one worker, SIGKILL) and run again."""
+"""alda sweep: validation before anything starts, leases, adopting only runs of the grid
+point's config, the driver's report, and sweeps/smoke.yaml on a local Ray instance killed
+midway (driver and one worker, SIGKILL) and run again."""
 
 import contextlib
 import csv
@@ -13,9 +14,21 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
+from alda import cli
 from alda.errors import AldaError
-from alda.sweep import Lease, check_root, load_sweep, run_state, run_sweep
+from alda.sweep import (
+    ABSENT,
+    Lease,
+    _drive,
+    check_root,
+    config_mismatch,
+    execute_run,
+    load_sweep,
+    run_state,
+    run_sweep,
+)
 
 SMOKE = Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml"
 
@@ -42,6 +55,206 @@ BASE = "tasks: [cartpole-balance]\nagents: [alda]\nseeds: [1]\n"
 def test_a_bad_sweep_file_is_one_clear_error(tmp_path, text, message):
     with pytest.raises(AldaError, match=re.escape(message)):
         load_sweep(write(tmp_path, text))
+
+
+@pytest.mark.parametrize("text, message", [
+    (BASE + "resources:\n  cpus: abc\n", 'resources.cpus must be a number > 0, got "abc"'),
+    (BASE + "resources: [1]\n", "sweep key 'resources' must be a mapping (cpus and gpus of "
+                                 "one run, e.g. {cpus: 2, gpus: 0.5}), got [1]"),
+    (BASE + "max_retries: many\n", 'max_retries must be a whole number >= 0, got "many"'),
+    (BASE + "max_retries: -1\n", "max_retries must be a whole number >= 0, got -1"),
+    (BASE + "max_retries: 1.5\n", "max_retries must be a whole number >= 0, got 1.5"),
+    (BASE + "grid: [1, 2]\n", "sweep key 'grid' must be a mapping (config keys to lists of "
+                               "values, e.g. {agent.beta: [1, 10]}), got [1, 2]"),
+    (BASE + "settings: [a]\n", "sweep key 'settings' must be a mapping (config keys to "
+                                'values, e.g. {train.batch_size: 128}), got ["a"]'),
+    (BASE + "budget:\n  steps: abc\n",
+     'budget.steps must be a whole number of agent steps >= 1, got "abc"'),
+    (BASE + "budget: [1]\n", "sweep key 'budget' must be a mapping"),
+    (BASE + "resources:\n  cpus: .nan\n", "resources.cpus must be a number > 0, got NaN"),
+    (BASE + "1: 2\n", "unknown sweep key '1'; accepted: name, preset"),
+    ("", "a sweep file is a mapping of name, preset, tasks, agents, seeds, grid, settings, "
+         "agent_settings, resources, budget, max_retries; got an empty file"),
+    ("- tasks: [cartpole-balance]\n", "a sweep file is a mapping of name, preset, tasks, "
+                                       "agents, seeds, grid, settings, agent_settings, "
+                                       "resources, budget, max_retries; got a list"),
+], ids=["cpus-abc", "resources-list", "retries-many", "retries-negative", "retries-float",
+        "grid-list", "settings-list", "steps-abc", "budget-list", "cpus-nan", "key-number",
+        "empty-file", "yaml-list"])
+def test_a_bad_value_is_one_error_naming_the_key_the_value_and_what_is_accepted(
+        tmp_path, text, message):
+    with pytest.raises(AldaError, match=re.escape(message)) as caught:
+        load_sweep(write(tmp_path, text))
+    assert "\n" not in str(caught.value)
+
+
+@pytest.mark.parametrize("grid, message", [
+    ("grid:\n  agent.beta: [10, 10.0]\n",
+     "grid.agent.beta lists 10 and 10.0, one value once validated (agent.beta=10.0): grid "
+     "points cartpole-balance__alda__seed1__beta=10 and cartpole-balance__alda__seed1__beta="
+     "10.0 would be two runs of one config; list each value once"),
+    ("seeds: [1, 1]\n", "seeds lists 1 twice: grid points cartpole-balance__alda__seed1 and "
+                        "cartpole-balance__alda__seed1 would be two runs of one config"),
+], ids=["beta-10-and-10.0", "seed-twice"])
+def test_grid_values_equal_once_validated_are_refused(tmp_path, grid, message):
+    text = "tasks: [cartpole-balance]\nagents: [alda]\n" + (
+        grid if grid.startswith("seeds") else "seeds: [1]\n" + grid)
+    with pytest.raises(AldaError, match=re.escape(message)):
+        load_sweep(write(tmp_path, text))
+
+
+def _tree(path: Path) -> list[str]:
+    return sorted(str(p.relative_to(path)) for p in path.rglob("*"))
+
+
+@pytest.mark.parametrize("case", ["out-is-a-file", "out-under-a-file", "refresh-negative",
+                                  "refresh-zero"])
+def test_a_bad_out_or_refresh_is_one_line_before_ray_starts(tmp_path, capsys, case):
+    import ray
+
+    sweep = write(tmp_path, BASE)
+    (tmp_path / "notes.txt").write_text("mine\n")
+    out = {"out-is-a-file": tmp_path / "notes.txt",
+           "out-under-a-file": tmp_path / "notes.txt" / "root"}.get(case, tmp_path / "root")
+    refresh = {"refresh-negative": "-1", "refresh-zero": "0"}.get(case, "30")
+    before = _tree(tmp_path)
+    capsys.readouterr()
+    assert cli.main(["sweep", str(sweep), "--out", str(out), "--refresh", refresh]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("alda: error: "), err
+    assert "Traceback" not in err
+    expected = {"out-is-a-file": f"--out {out} is a file, not a folder",
+                "out-under-a-file": f"--out {out} lies under {tmp_path / 'notes.txt'}, which "
+                                    "is a file, not a folder",
+                "refresh-negative": "--refresh must be a number of seconds > 0, got -1",
+                "refresh-zero": "--refresh must be a number of seconds > 0, got 0"}[case]
+    assert expected in lines[0]
+    assert not ray.is_initialized()
+    assert _tree(tmp_path) == before and (tmp_path / "notes.txt").read_text() == "mine\n"
+
+
+def _place_run(run: Path, config: dict, summary: bool = True) -> None:
+    """A finished-looking run directory put there by hand."""
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    (run / "eval.csv").write_text("step,suite,policy,return_mean\n0,train,agent,1.0\n")
+    if summary:
+        (run / "summary.json").write_text(json.dumps({"step": 40}))
+
+
+def _other_seed(config: dict, seed: int = 2) -> dict:
+    return {**config, "train": {**config["train"], "seed": seed}}
+
+
+def test_a_run_of_another_config_at_a_grid_points_path_is_a_mismatch(tmp_path):
+    spec = load_sweep(write(tmp_path, BASE + "budget:\n  steps: 50\n")).runs[0]
+    run = tmp_path / "root" / spec.name
+    _place_run(run, _other_seed(spec.config))
+    assert config_mismatch(run, spec.config) == [("train.seed", 2, 1)]
+    # What a resume may change is no mismatch: a raised budget, threads, device.
+    resumed = {**spec.config, "train": {**spec.config["train"], "steps": 500, "threads": 8,
+                                        "device": "cuda"}}
+    (run / "config.yaml").write_text(yaml.safe_dump(resumed, sort_keys=False))
+    assert config_mismatch(run, spec.config) == []
+    (run / "config.yaml").unlink()
+    assert config_mismatch(run, spec.config) == [("config.yaml", "missing", ABSENT)]
+    assert config_mismatch(tmp_path / "root" / "nothing-here", spec.config) == []
+
+
+def test_the_task_leaves_a_mismatched_run_untouched(tmp_path):
+    spec = load_sweep(write(tmp_path, BASE + "budget:\n  steps: 50\n")).runs[0]
+    root = tmp_path / "root"
+    _place_run(root / spec.name, _other_seed(spec.config), summary=False)  # "aborted"
+    before = _snapshot(root / spec.name)
+    result = execute_run(str(root), {"name": spec.name, "preset": spec.preset,
+                                     "overrides": spec.overrides})
+    assert result == {"status": "mismatch", "differences": [("train.seed", 2, 1)]}
+    assert _snapshot(root / spec.name) == before and not (root / ".aborted").exists()
+    assert not list((root / ".leases").iterdir())
+
+
+class _NoRay:
+    """Stands in for Ray where the driver must start no task."""
+
+    def remote(self, fn):
+        return self
+
+    def options(self, **kwargs):
+        return self
+
+    def wait(self, refs, **kwargs):
+        raise AssertionError("no task should run")
+
+
+def test_the_driver_reports_a_mismatch_and_neither_counts_nor_touches_it(tmp_path, capsys):
+    sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 3]")))
+    root = tmp_path / "root"
+    mine, other = sweep.runs
+    _place_run(root / mine.name, mine.config)  # this grid point's run, finished
+    _place_run(root / other.name, _other_seed(other.config))  # seed 2 where seed 3 goes
+    before = {n: _snapshot(root / n) for n in (mine.name, other.name)}
+    assert _drive(_NoRay(), root, sweep, 30.0, report=False) == 1
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith(other.name))
+    assert "mismatch" in row and "train.seed: 2 in the run, 3 in the sweep" in row
+    assert f"run {other.name} not adopted: {root / other.name} holds a run of another " \
+           "config (train.seed: 2 in the run, 3 in the sweep)" in out
+    assert out.strip().splitlines()[-1] == "sweep sweep: 1 done, 0 failed, 1 mismatch"
+    assert {n: _snapshot(root / n) for n in before} == before
+
+
+def test_a_stale_lease_of_a_finished_run_is_cleared_and_a_live_one_kept(tmp_path, capsys):
+    # A worker killed between writing summary.json and releasing its lease leaves it.
+    sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 3]")))
+    root = tmp_path / "root"
+    for spec in sweep.runs:
+        _place_run(root / spec.name, spec.config)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    stale, live = (root / ".leases" / f"{s.name}.json" for s in sweep.runs)
+    held = json.loads(Lease(stale)._record())
+    stale.parent.mkdir()
+    stale.write_text(json.dumps({**held, "pid": int(dead)}))
+    live.write_text(json.dumps(held))  # this process: alive
+    before = {s.name: _snapshot(root / s.name) for s in sweep.runs}
+    assert _drive(_NoRay(), root, sweep, 30.0, report=False) == 0
+    assert not stale.exists() and live.exists()
+    assert {s.name: _snapshot(root / s.name) for s in sweep.runs} == before
+    assert "sweep sweep: 2 done, 0 failed, 0 mismatch" in capsys.readouterr().out
+
+
+def test_the_drivers_report_line_counts_the_runs_the_report_holds(tmp_path, capsys,
+                                                                   monkeypatch):
+    import alda.report
+
+    sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 3]")))
+    root = tmp_path / "root"
+    for spec in sweep.runs:
+        _place_run(root / spec.name, spec.config)
+    given = []
+
+    def fake_report(paths, out, **kwargs):  # the report leaves one run out
+        given.append(paths)
+        return {"runs": 1, "loaded": len(paths), "figures": []}
+
+    monkeypatch.setattr(alda.report, "report", fake_report)
+    assert _drive(_NoRay(), root, sweep, 30.0, report=True) == 0
+    out = capsys.readouterr().out
+    assert len(given[0]) == 2
+    assert f"report over 1 run (1 of the 2 done runs left out, see report.md): " \
+           f"{root / 'report' / 'report.md'}" in out
+    assert out.strip().splitlines()[-1] == \
+        "sweep sweep: 2 done, 0 failed, 0 mismatch, 1 in the report"
+
+    def no_report(paths, out, **kwargs):
+        raise AldaError("alda report needs at least one run directory")
+
+    monkeypatch.setattr(alda.report, "report", no_report)
+    assert _drive(_NoRay(), root, sweep, 30.0, report=True) == 0
+    out = capsys.readouterr().out
+    assert "no report: alda report needs at least one run directory" in out
+    assert out.strip().splitlines()[-1] == "sweep sweep: 2 done, 0 failed, 0 mismatch, no report"
 
 
 def test_the_grid_expands_every_axis_into_named_runs(tmp_path):
