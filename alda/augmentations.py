@@ -130,5 +130,14 @@ def _load_image(path: Path, size: int) -> np.ndarray:
         with Image.open(path) as img:
             img = img.convert("RGB").resize((size, size), Image.BILINEAR)
             return np.asarray(img, dtype=np.uint8).transpose(2, 0, 1).copy()
-    except OSError as exc:
-        raise AldaError(f"cannot read overlay image {path}: {exc}") from None
+    except Image.DecompressionBombError as exc:
+        raise AldaError(f"cannot read overlay image {path}: it is too large to decode "
+                        f"({str(exc).splitlines()[0]}); shrink it or remove it from the "
+                        "folder") from None
+    except MemoryError:
+        raise AldaError(f"cannot read overlay image {path}: not enough memory to decode it; "
+                        "shrink it or remove it from the folder") from None
+    except Exception as exc:  # any decoding failure of Pillow's: one line naming the file
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise AldaError(f"cannot read overlay image {path}: {first} ({type(exc).__name__}); "
+                        "replace it or remove it from the folder") from None

@@ -56,22 +56,28 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     return path
 
 
+REQUIRED_KEYS = ("step", "config")  # what `alda eval` and --resume read of every checkpoint
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Load and verify a checkpoint; AldaError when missing, truncated, corrupted or foreign."""
+    """Load and verify a checkpoint; AldaError when missing, empty, truncated, corrupted,
+    foreign, incomplete (no step or config) or holding non-finite weights."""
     path = Path(path)
     if not path.is_file():
         raise AldaError(f"checkpoint not found: {path}")
-    data = path.read_bytes()
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise AldaError(f"cannot read checkpoint {path}: {exc.strerror}") from None
+    if not data:
+        raise AldaError(f"checkpoint {path} is empty (0 bytes): its write never completed")
     sidecar = path.with_name(path.name + ".sha256")
     if sidecar.is_file():
-        try:
-            expected = json.loads(sidecar.read_text())
-        except ValueError:
-            raise AldaError(f"checkpoint checksum file is corrupted: {sidecar}") from None
-        if len(data) != expected.get("bytes"):
+        expected = _read_sidecar(sidecar)
+        if len(data) != expected["bytes"]:
             raise AldaError(f"checkpoint {path} is truncated: {len(data)} bytes, "
-                            f"expected {expected.get('bytes')}")
-        if hashlib.sha256(data).hexdigest() != expected.get("sha256"):
+                            f"expected {expected['bytes']}")
+        if hashlib.sha256(data).hexdigest() != expected["sha256"]:
             raise AldaError(f"checkpoint {path} is corrupted: SHA-256 does not match "
                             f"{sidecar.name}")
     try:
@@ -81,7 +87,56 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
                         f"{str(exc).splitlines()[0][:200]})") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise AldaError(f"{path} is not an alda checkpoint (expected format {FORMAT})")
+    missing = [k for k in REQUIRED_KEYS if k not in state]
+    if missing:
+        raise AldaError(f"checkpoint {path} is incomplete: it has no {' or '.join(missing)} "
+                        f"(every alda checkpoint holds {', '.join(REQUIRED_KEYS)})")
+    step = state["step"]
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        raise AldaError(f"checkpoint {path} is damaged: its step is {step!r}, not a "
+                        "step count (an integer >= 0)")
+    if not isinstance(state["config"], dict):
+        raise AldaError(f"checkpoint {path} is damaged: its config is a "
+                        f"{type(state['config']).__name__}, not the run's config (a mapping)")
+    bad = _non_finite(state)
+    if bad is not None:
+        raise AldaError(f"checkpoint {path} is damaged: {bad} holds non-finite values "
+                        "(nan or inf)")
     return state
+
+
+def _read_sidecar(sidecar: Path) -> dict[str, Any]:
+    """The `.sha256` file's {"sha256": hex digest, "bytes": size}, or one AldaError."""
+    try:
+        expected = json.loads(sidecar.read_text())
+    except (OSError, ValueError):
+        expected = None
+    if not (isinstance(expected, dict) and isinstance(expected.get("sha256"), str)
+            and isinstance(expected.get("bytes"), int)
+            and not isinstance(expected.get("bytes"), bool)):
+        raise AldaError(f"checkpoint checksum file is corrupted: {sidecar} (expected JSON "
+                        '{"sha256": HEX, "bytes": N})')
+    return expected
+
+
+def _non_finite(state: Any, where: str = "") -> str | None:
+    """The first floating-point tensor (by its key path) with a nan or inf, or None."""
+    if isinstance(state, torch.Tensor):
+        if (state.is_floating_point() or state.is_complex()) and state.numel() and \
+                not bool(torch.isfinite(state).all()):
+            return where or "a tensor"
+        return None
+    if isinstance(state, dict):
+        items = state.items()
+    elif isinstance(state, (list, tuple)):
+        items = enumerate(state)
+    else:
+        return None
+    for key, value in items:
+        found = _non_finite(value, f"{where}.{key}" if where else str(key))
+        if found is not None:
+            return found
+    return None
 
 
 CHECKPOINT_NAME = re.compile(r"step_\d{9}\.pt")

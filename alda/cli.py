@@ -76,8 +76,14 @@ def _eval(args: argparse.Namespace) -> int:
 
     from alda.envs import check_suite
     from alda.evaluate import Evaluator, eval_seed, run_episodes
+    from alda.logger import check_output
 
     check_suite(args.suite)
+    if args.episodes is not None and args.episodes < 1:
+        raise AldaError(f"--episodes must be >= 1 (leave it out for the run's own "
+                        f"train.eval_episodes), got {args.episodes}")
+    if args.video:
+        check_output(args.video, "--video", kind="file")
     loaded = _load(args)
     cfg, step = loaded.config, loaded.step
     seed = cfg.train.seed if args.seed is None else args.seed
@@ -102,7 +108,12 @@ def _analyze(args: argparse.Namespace) -> int:
     from alda.analysis import analyze
     from alda.envs import check_suite
     from alda.evaluate import make_suite_env
+    from alda.logger import check_output
 
+    if args.frames < 1:
+        raise AldaError(f"--frames must be >= 1 (frames of the policy to score; default "
+                        f"500), got {args.frames}")
+    check_output(args.out, "--out")
     loaded = _load(args)
     suite = check_suite(args.suite)
     # By default the metrics and the association are also read on the run's own
@@ -176,13 +187,33 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from alda.report import report
+    from alda.logger import check_output
+    from alda.report import find_runs, load_run, report
 
     by = [k for k in (args.by or "").split(",") if k]
-    result = report(args.runs, args.out, by=by, reps=args.reps, seed=args.seed)
+    if args.reps < 1:
+        raise AldaError(f"--reps must be >= 1 (bootstrap resamples; default 2000), got "
+                        f"{args.reps}")
+    check_output(args.out, "--out")
+    # A run with no evaluation of its agent yet (eval.csv empty or header only) has
+    # nothing to draw: beside runs of its task that have, report.md names it as left out;
+    # alone on its task it is skipped and named here; when no run has one, one error.
+    loaded = {path: load_run(path, by) for path in find_runs(args.runs)}
+    drawn = {r.task for r in loaded.values() if r.evals}
+    skipped = [p for p, r in loaded.items() if not r.evals and r.task not in drawn]
+    runs = [p for p in loaded if p not in skipped]
+    if not drawn:
+        raise AldaError(f"nothing to report: {', '.join(map(str, skipped))} "
+                        f"{'has' if len(skipped) == 1 else 'have'} no evaluation of the agent "
+                        "in eval.csv (empty or header only)")
+    for path in skipped:
+        print(f"alda: skipping {path}: its eval.csv holds no evaluation of the agent yet")
+    result = report(runs, args.out, by=by, reps=args.reps, seed=args.seed)
     print((Path(args.out) / "report.md").read_text())
     print(f"wrote report.md, final_returns.csv and {len(result['figures'])} figure(s) to "
-          f"{args.out} ({result['runs']} runs)")
+          f"{args.out} ({result['runs']} runs"
+          + (f"; skipped {', '.join(map(str, skipped))}: no evaluation yet" if skipped else "")
+          + ")")
     return 0
 
 

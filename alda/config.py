@@ -9,6 +9,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import difflib
+import math
+import os
 import types
 import typing
 from dataclasses import dataclass, field
@@ -195,6 +197,7 @@ def build_dataclass(cls: type, values: dict[str, Any], prefix: str = "") -> Any:
             raise AldaError(f"unknown config key {full!r}{hint}; valid keys under "
                             f"{prefix or 'the top level'}: {', '.join(names)}")
         kwargs[key] = _coerce(value, hints[key], full)
+        _check_number(full, kwargs[key])
     obj = cls(**kwargs)
     if hasattr(obj, "validate"):
         try:
@@ -202,6 +205,18 @@ def build_dataclass(cls: type, values: dict[str, Any], prefix: str = "") -> Any:
         except ValueError as exc:
             raise AldaError(str(exc)) from None
     return obj
+
+
+def _check_number(key: str, value: Any) -> None:
+    """Every setting's number must be finite (nan and inf are refused wherever they are,
+    in lists too), and a learning rate (a key named `*_lr`) must be > 0."""
+    values = value if isinstance(value, list) else [value]
+    for v in values:
+        if isinstance(v, float) and not math.isfinite(v):
+            raise AldaError(f"{key} must be a finite number, got {v!r}")
+    if key.endswith("_lr") and isinstance(value, (int, float)) and not isinstance(
+            value, bool) and value <= 0:
+        raise AldaError(f"{key} is a learning rate and must be > 0, got {value!r}")
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:
@@ -230,15 +245,33 @@ def load_preset(name_or_path: str, _seen: tuple[str, ...] = ()) -> dict[str, Any
     data = _load_preset_file(name_or_path)
     if "base" in data:
         base = str(data.pop("base"))
-        if base in _seen or base == name_or_path:
+        # A preset file's relative base file is found beside it, wherever alda runs from
+        # (one named from the working directory, as before, where none is beside it).
+        if Path(base).suffix in (".yaml", ".yml") and not Path(base).is_absolute() \
+                and _is_preset_file(name_or_path):
+            beside = os.path.normpath(Path(name_or_path).parent / base)
+            if Path(beside).is_file() or not Path(base).is_file():
+                base = beside
+        if _preset_key(base) in {_preset_key(s) for s in (*_seen, name_or_path)}:
             raise AldaError(f"config {name_or_path}: 'base' chain loops back to {base}")
         data = _merged(load_preset(base, (*_seen, name_or_path)), data)
     return data
 
 
+def _is_preset_file(name_or_path: str) -> bool:
+    """Whether a --config or `base:` names a YAML file (else a built-in preset)."""
+    path = Path(name_or_path)
+    return path.suffix in (".yaml", ".yml") or path.exists()
+
+
+def _preset_key(name_or_path: str) -> str:
+    """One spelling per preset (`a/../a/x.yaml` is `a/x.yaml`), to find a loop of bases."""
+    return os.path.normpath(name_or_path) if _is_preset_file(name_or_path) else name_or_path
+
+
 def _load_preset_file(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") or path.exists():
+    if _is_preset_file(name_or_path):
         if not path.is_file():
             raise AldaError(f"config file not found: {path}")
         text = path.read_text()
@@ -334,6 +367,49 @@ def _agent_config(name: str, agent_configs: dict[str, type]) -> type:
     return agent_configs[name]
 
 
+MAX_SEED = 2**63 - 1  # an int64, within torch.manual_seed's range
+
+
+def replay_capacity(t: TrainConfig) -> int:
+    """The transitions the replay buffer holds (alda/train.py allocates it so): the
+    configured capacity, or no more than the run can collect."""
+    return min(t.buffer_capacity, t.steps + t.steps // 10 + 10)
+
+
+def total_memory() -> int | None:
+    """This machine's physical memory in bytes (None where the system does not say)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def memory_problem(cfg: Config) -> str | None:
+    """Why the replay buffer and one batch would not fit in this machine's memory: each
+    stored frame takes 3 x image_size^2 bytes, and a batch's observation and next
+    observation stacks (3 x frame_stack channels) become float32."""
+    t, e = cfg.train, cfg.env
+    total = total_memory()
+    if total is None:
+        return None
+    frames = replay_capacity(t)
+    replay = frames * 3 * e.image_size ** 2
+    batch = 2 * t.batch_size * 3 * e.frame_stack * e.image_size ** 2 * 4
+    if replay + batch <= total:
+        return None
+    s = e.image_size
+    return (f"train.buffer_capacity={t.buffer_capacity} and train.batch_size={t.batch_size} "
+            f"need about {_size(replay + batch)} of memory (replay: {frames} frames x "
+            f"3x{s}x{s} bytes = {_size(replay)}; a batch's obs and next obs as float32: "
+            f"2 x {t.batch_size} x {3 * e.frame_stack}x{s}x{s} x 4 bytes = {_size(batch)}), "
+            f"more than this machine's {_size(total)}; lower train.buffer_capacity (the "
+            "replay holds at most train.steps + 10%), train.batch_size or env.image_size")
+
+
+def _size(n: int) -> str:
+    return f"{n / 1e9:.1f} GB" if n >= 1e8 else f"{n / 1e6:.1f} MB"
+
+
 def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
     t, e = cfg.train, cfg.env
     problems = []
@@ -375,12 +451,34 @@ def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
         bad = [s for s in named if s not in suites]
         if bad:
             problems.append(f"{key}: unknown suite {bad[0]!r}; accepted: {', '.join(suites)}")
+    if t.threads < 0:
+        problems.append(f"train.threads must be >= 0 (0: torch's default), got {t.threads}")
+    if not 0 <= t.seed <= MAX_SEED:
+        problems.append(f"train.seed must be an integer from 0 to 2**63 - 1, got {t.seed}")
+    used = {*t.eval_suites, e.train_suite}
+    if "distracting_cs" in used or e.intensity < 0:
+        from alda.envs.suites import DCS_INTENSITIES
+
+        if not any(abs(e.intensity - v) < 1e-9 for v in DCS_INTENSITIES):
+            problems.append(f"env.intensity (the distracting_cs difficulty) must be one of "
+                            f"{', '.join(str(v) for v in DCS_INTENSITIES)}, got {e.intensity}")
+    memory = memory_problem(cfg)
+    if memory:
+        problems.append(memory)
     if t.device not in ("auto", "cpu", "cuda") and not t.device.startswith("cuda:"):
         problems.append(f"train.device must be auto, cpu, cuda or cuda:N, got {t.device!r}")
     for key in ("colors", "videos"):
         path = getattr(e, key)
         if path is not None and not Path(path).exists():
             problems.append(f"env.{key}: path does not exist: {path}")
+    if e.colors is not None and Path(e.colors).exists():
+        from alda.envs.colors import presets_for
+
+        for suite in sorted(used & {"color_easy", "color_hard"}):
+            try:  # a damaged presets file is refused now, not at the first evaluation
+                presets_for(suite, e.colors)
+            except AldaError as exc:
+                problems.append(f"env.colors: {exc}")
     if problems:
-        raise AldaError(problems[0] if len(problems) == 1 else
-                        "invalid config:\n  " + "\n  ".join(problems))
+        raise AldaError(problems[0] if len(problems) == 1 else  # one line, as every error
+                        f"invalid config ({len(problems)} problems): " + "; ".join(problems))

@@ -22,6 +22,7 @@ import numpy as np
 
 from alda.agents.base import Agent
 from alda.config import EnvConfig
+from alda.errors import AldaError
 from alda.logger import CSVLog
 
 # Evaluation episodes use seeds far from the training episodes' seeds.
@@ -110,17 +111,24 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 30,
     import av
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with av.open(str(path), "w") as container:
-        h, w = frames[0].shape[1:]
-        stream = container.add_stream("libx264", rate=fps)
-        stream.width, stream.height, stream.pix_fmt = w * scale, h * scale, "yuv420p"
-        for f in frames:
-            img = np.ascontiguousarray(f.transpose(1, 2, 0).repeat(scale, 0).repeat(scale, 1))
-            for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with av.open(str(path), "w") as container:
+            h, w = frames[0].shape[1:]
+            stream = container.add_stream("libx264", rate=fps)
+            stream.width, stream.height, stream.pix_fmt = w * scale, h * scale, "yuv420p"
+            for f in frames:
+                img = np.ascontiguousarray(f.transpose(1, 2, 0).repeat(scale, 0)
+                                           .repeat(scale, 1))
+                for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+                    container.mux(packet)
+            for packet in stream.encode():
                 container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+    except (OSError, ValueError, av.error.FFmpegError) as exc:
+        why = getattr(exc, "strerror", None) or (str(exc).splitlines() or
+                                                 [type(exc).__name__])[0]
+        raise AldaError(f"cannot write the video {path}: {why} (give a writable .mp4 "
+                        "path)") from None
 
 
 class Evaluator:

@@ -1,13 +1,19 @@
-"""Metrics to CSV and TensorBoard, and a progress line with steps, steps/s and ETA."""
+"""Metrics to CSV and TensorBoard, a progress line with steps, steps/s and ETA, and the
+check that an output path can be written (`check_output`)."""
 
 from __future__ import annotations
 
 import csv
+import errno
+import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from alda.errors import AldaError
 
 
 class CSVLog:
@@ -37,22 +43,78 @@ class CSVLog:
 
     def _rewrite(self) -> None:
         tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.fields, restval="")
-            w.writeheader()
-            w.writerows(self.rows)
-        tmp.replace(self.path)
+        try:
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=self.fields, restval="")
+                w.writeheader()
+                w.writerows(self.rows)
+            tmp.replace(self.path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)  # the file as it was stays in place
+            raise self._disk_full(exc) from None
 
     def write(self, row: dict[str, Any]) -> None:
         row = {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
         new = [k for k in row if k not in self.fields]
+        fields = list(self.fields)
         self.rows.append(row)
-        if new or not self.path.exists():
-            self.fields += new
-            self._rewrite()
-        else:
+        try:
+            if new or not self.path.exists():
+                self.fields += new
+                self._rewrite()
+            else:
+                self._append(row)
+        except BaseException:
+            self.rows.pop()  # the row is not in the file: not in memory either
+            self.fields = fields
+            raise
+
+    def _append(self, row: dict[str, Any]) -> None:
+        size = self.path.stat().st_size
+        try:
             with open(self.path, "a", newline="") as f:
                 csv.DictWriter(f, fieldnames=self.fields, restval="").writerow(row)
+        except OSError as exc:
+            try:  # no half-written row at the end of the file
+                os.truncate(self.path, size)
+            except OSError:
+                pass
+            raise self._disk_full(exc) from None
+
+    def _disk_full(self, exc: OSError) -> Exception:
+        """A full disk as one AldaError naming the file and how to go on; any other write
+        failure as it came."""
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+            return exc
+        run = self.path.parent
+        return AldaError(f"disk full while writing {self.path}: the run stopped and can be "
+                         f"resumed from its last checkpoint once space is freed: alda train "
+                         f"--resume {run}")
+
+
+def check_output(path: str | Path, option: str, kind: str = "directory") -> Path:
+    """Refuse, before any work, an output path that cannot be written: for
+    kind="directory" a path that is (or lies under) a file; for kind="file" an existing
+    directory or a path under a file; for both a place this process cannot write in.
+    Nothing is created: the nearest existing folder is tried with a temporary file."""
+    path = Path(path)
+    if kind == "directory" and path.is_file():
+        raise AldaError(f"{option} {path} is a file; give a directory (it is created if "
+                        "missing)")
+    if kind == "file" and path.is_dir():
+        raise AldaError(f"{option} {path} is a directory; give a file path (e.g. "
+                        f"{path / 'episode.mp4'})")
+    parents = path.parents if kind == "file" or not path.exists() else [path, *path.parents]
+    folder = next((p for p in parents if p.exists()), Path("."))
+    if not folder.is_dir():
+        raise AldaError(f"{option} {path}: {folder} is a file, not a directory")
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise AldaError(f"{option} {path}: cannot write in {folder} "
+                        f"({exc.strerror or exc}); give a writable place") from None
+    return path
 
 
 class TensorBoard:

@@ -4,11 +4,13 @@ read back (with the few keys that may change) to resume it."""
 
 from __future__ import annotations
 
+import errno
 import json
 import platform
 import shutil
 import socket
 import sys
+import tempfile
 import time
 from importlib import metadata
 from pathlib import Path
@@ -78,14 +80,26 @@ def prepare_run_dir(run_dir: Path, force: bool) -> None:
     held = Lease.holder(run_dir / RUN_LOCK)
     if held is not None:
         raise AldaError(in_use(run_dir, held))
-    if run_dir.exists() and any(run_dir.iterdir()):
-        if not force:
-            raise AldaError(f"run directory {run_dir} already exists; use --resume {run_dir} "
-                            "to continue it, --force to move it aside, or another --out")
-        aside = run_dir.with_name(f"{run_dir.name}.old-{time.strftime('%Y%m%d-%H%M%S')}")
-        run_dir.rename(aside)
-        print(f"alda: moved existing {run_dir} to {aside}")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        if run_dir.exists() and any(run_dir.iterdir()):
+            if not force:
+                raise AldaError(f"run directory {run_dir} already exists; use --resume "
+                                f"{run_dir} to continue it, --force to move it aside, or "
+                                "another --out")
+            # RUN.old-STAMP, or RUN.old-STAMP-2, -3, ... where that name is taken.
+            stamp = f"{run_dir.name}.old-{time.strftime('%Y%m%d-%H%M%S')}"
+            aside, n = run_dir.with_name(stamp), 1
+            while aside.exists() or aside.is_symlink():
+                n += 1
+                aside = run_dir.with_name(f"{stamp}-{n}")
+            run_dir.rename(aside)
+            print(f"alda: moved existing {run_dir} to {aside}")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=run_dir):  # can the run write here at all?
+            pass
+    except OSError as exc:
+        raise AldaError(f"--out {run_dir}: cannot write the run directory "
+                        f"({exc.strerror or exc}); give an --out in a writable place") from None
 
 
 def require_run_dir(run_dir: Path) -> None:
@@ -96,13 +110,21 @@ def require_run_dir(run_dir: Path) -> None:
 def write_metadata(run_dir: Path, cfg: Config, device: torch.device,
                    extra: dict[str, Any] | None = None) -> None:
     """config.yaml (resolved) and meta.json (command, versions, seed, machine)."""
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     meta = {"command": " ".join(sys.argv), "seed": cfg.train.seed, "versions": versions(),
             "host": socket.gethostname(), "cpu": cpu_model(),
             "cores": torch.get_num_threads(), "device": str(device),
             "cuda": torch.cuda.get_device_name() if device.type == "cuda" else None,
             **(extra or {}), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    (run_dir / "meta.json").write_text(json.dumps(meta, indent=2))
+    for name, text in (("config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False)),
+                       ("meta.json", json.dumps(meta, indent=2))):
+        try:
+            (run_dir / name).write_text(text)
+        except OSError as exc:
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+                why = "the disk is full; free some space or give an --out on another disk"
+            else:
+                why = f"{exc.strerror or exc}; give an --out in a writable place"
+            raise AldaError(f"cannot write {run_dir / name}: {why}") from None
 
 
 def check_disk(run_dir: Path, replay_bytes: int, model_bytes: int, keep_checkpoints: int,

@@ -8,7 +8,7 @@ from alda.errors import AldaError
 
 
 def test_roundtrip(tmp_path):
-    p = save_checkpoint(tmp_path / "c.pt", {"x": torch.arange(5), "step": 3})
+    p = save_checkpoint(tmp_path / "c.pt", {"x": torch.arange(5), "step": 3, "config": {}})
     state = load_checkpoint(p)
     assert state["step"] == 3 and torch.equal(state["x"], torch.arange(5))
     assert not list(tmp_path.glob("*.tmp"))  # nothing half-written left behind
@@ -43,7 +43,7 @@ def test_missing_and_foreign_files(tmp_path):
 def test_latest_good_falls_back_past_a_damaged_newest(tmp_path, capsys):
     d = CheckpointDir(tmp_path, keep=3)
     for step in (10, 20, 30):
-        d.save(step, {"step": step})
+        d.save(step, {"step": step, "config": {}})
     newest = d.paths()[-1]
     newest.write_bytes(newest.read_bytes()[:-7])
     path, state = d.latest_good()

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import logging
+import numbers
 import pickle
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -48,17 +49,44 @@ class ColorPreset:
 
     @classmethod
     def from_mapping(cls, item, where: str) -> ColorPreset:
+        """One preset from a mapping of the four keys, each an RGB triple in [0, 1];
+        `where` names the file and the preset's index in the errors."""
+        keys = ", ".join(PRESET_KEYS)
         if not isinstance(item, dict):
-            raise AldaError(f"{where}: a preset must be a mapping with keys {PRESET_KEYS}")
+            raise AldaError(f"{where}: a preset must be a mapping with keys {keys}, got "
+                            f"{_shown(item)}")
         values = {}
         for key in PRESET_KEYS:
             if key not in item:
-                raise AldaError(f"{where}: preset lacks {key!r} (needs {', '.join(PRESET_KEYS)})")
-            rgb = np.asarray(item[key], dtype=np.float64).ravel()
-            if rgb.shape != (3,) or not np.all(np.isfinite(rgb)):
-                raise AldaError(f"{where}: {key} must be 3 finite numbers, got {item[key]!r}")
-            values[key] = tuple(float(v) for v in np.clip(rgb, 0.0, 1.0))
+                raise AldaError(f"{where}: key {key!r} is missing (each preset needs {keys})")
+            values[key] = _rgb(item[key], f"{where}, key {key!r}")
         return cls(**values)
+
+
+def _shown(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+RGB_TOLERANCE = 1e-6  # a file's rounding just past 0 or 1 is clipped, anything more refused
+
+
+def _rgb(value: object, where: str) -> tuple[float, float, float]:
+    """Three numbers in [0, 1] (a list, tuple or array of them), or one AldaError."""
+    bad = AldaError(f"{where}: expected 3 numbers in [0, 1] (red, green, blue), got "
+                    f"{_shown(value)}")
+    if isinstance(value, (str, bytes, dict, bool)) or value is None:
+        raise bad
+    items = value.tolist() if hasattr(value, "tolist") else value  # numpy, torch
+    if not isinstance(items, (list, tuple)) or any(
+            isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) for v in items):
+        raise bad
+    rgb = np.asarray(items, dtype=np.float64)
+    if rgb.shape != (3,) or not np.all(np.isfinite(rgb)):
+        raise bad
+    if np.any(rgb < -RGB_TOLERANCE) or np.any(rgb > 1 + RGB_TOLERANCE):
+        raise bad
+    return tuple(float(v) for v in np.clip(rgb, 0.0, 1.0))
 
 
 # ----------------------------------------------------------------------------- loading
@@ -116,8 +144,13 @@ def load_presets(path: str | Path) -> list[ColorPreset]:
     except (OSError, ValueError, pickle.UnpicklingError, EOFError) as exc:
         raise AldaError(f"cannot read colour presets from {str(path)!r}: {exc}") from exc
     if not isinstance(items, (list, tuple)) or not items:
-        raise AldaError(f"colour presets file {str(path)!r} holds no presets (expected a list)")
-    return [ColorPreset.from_mapping(item, f"{path}[{i}]") for i, item in enumerate(items)]
+        kind = "an empty list" if isinstance(items, (list, tuple)) else \
+            f"a {type(items).__name__}"
+        raise AldaError(f"colour presets file {str(path)!r} holds {kind}, not a list of "
+                        f"presets (each a mapping of {', '.join(PRESET_KEYS)} to RGB triples "
+                        "in [0, 1])")
+    return [ColorPreset.from_mapping(item, f"colour presets file {str(path)!r}, preset {i}")
+            for i, item in enumerate(items)]
 
 
 def generated_presets(
