@@ -176,14 +176,14 @@ def _sweep(args: argparse.Namespace) -> int:
     from alda.sweep import load_sweep, run_sweep
 
     if args.check:
-        sweep = load_sweep(args.sweep_file)
+        sweep = load_sweep(args.sweep_file, args.imports)
         print(f"sweep {sweep.name}: {len(sweep.runs)} runs, each {sweep.cpus:g} CPUs and "
               f"{sweep.gpus:g} GPUs, up to {sweep.max_retries} retries")
         for r in sweep.runs:
             print(f"  {r.name}: {r.preset} {' '.join(r.overrides)}")
         return 0
     return run_sweep(args.sweep_file, args.out, args.address, args.refresh,
-                     report=not args.no_report)
+                     report=not args.no_report, imports=args.imports)
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -229,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("train", help="train an agent (no arguments: a small CPU experiment)")
+    add_import_option(p)
     p.add_argument("overrides", nargs="*", help="key=value config overrides, e.g. "
                    "train.steps=1000 or batch_size=64")
     p.add_argument("--config", help="built-in preset (walker_walk, cartpole_balance, "
@@ -245,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="evaluate a checkpoint on a suite (by default with the "
                        "run's own seeds: the run's eval.csv value for that step)")
+    add_import_option(p)
     p.add_argument("checkpoint")
     p.add_argument("--suite", default="train")
     p.add_argument("--episodes", type=int, default=None,
@@ -260,6 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "the simulator's state, the association under visual shifts, "
                        "reconstructions, traversals, latent trajectories and critic values "
                        "of a checkpoint")
+    add_import_option(p)
     p.add_argument("checkpoint")
     p.add_argument("--suite", default="train", help="suite the policy acts in (default train)")
     p.add_argument("--shifted", default=None, help="comma-separated suites the same "
@@ -296,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="a grid of runs (tasks x agents x seeds x any config "
                        "key) on Ray, resumable; the report at the end")
+    add_import_option(p)
     p.add_argument("sweep_file", metavar="SWEEP.yaml", help="the sweep file (sweeps/*.yaml)")
     p.add_argument("--out", required=True, help="the sweep's root: one run directory per "
                    "grid point")
@@ -309,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_sweep)
 
     p = sub.add_parser("bench", help="update and environment speed benchmark")
+    add_import_option(p)
     p.add_argument("overrides", nargs="*", help="the agent's settings, agent.KEY=VALUE "
                    "(e.g. agent.augmentation=conv for svea)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -335,13 +340,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def add_import_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--import", dest="imports", action="append", default=[],
+                   metavar="MODULE", help="import MODULE first: a module that registers an "
+                   "agent of another package (alda.agents.register); repeatable")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    # key=value settings may come after options too (`train --out X agent_name=toy
+    # --import M train.seed=1`): argparse stops a positional list at the first option.
+    if extra and hasattr(args, "overrides") and all(
+            "=" in e and not e.startswith("-") for e in extra):
+        args.overrides = [*args.overrides, *extra]
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     from alda.runtime import tune_allocator
 
     try:
         tune_allocator()  # keeps freed activations in the process (see alda/runtime.py)
+        if getattr(args, "imports", None):
+            from alda.agents import import_agent_modules
+
+            import_agent_modules(args.imports)
         return int(args.func(args) or 0)
     except AldaError as exc:
         print(f"alda: error: {exc}", file=sys.stderr)

@@ -363,7 +363,9 @@ def make_config(preset: str | None, overrides: list[str] | None, *,
 
 def _agent_config(name: str, agent_configs: dict[str, type]) -> type:
     if name not in agent_configs:
-        raise AldaError(f"unknown agent {name!r}; accepted: {', '.join(sorted(agent_configs))}")
+        raise AldaError(f"unknown agent {name!r}; accepted: {', '.join(sorted(agent_configs))} "
+                        "(an agent of another package: install it with an entry point in "
+                        "group alda.agents, or --import the module that registers it)")
     return agent_configs[name]
 
 

@@ -36,23 +36,21 @@ import os
 import re
 import shutil
 import socket
-import threading
 import time
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from alda.agents import import_agent_modules
 from alda.errors import AldaError
+from alda.lease import Lease
 
 SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings",
-              "agent_settings", "resources", "budget", "max_retries")
+              "agent_settings", "resources", "budget", "max_retries", "imports")
 RESOURCE_KEYS = ("cpus", "gpus")
 BUDGET_KEYS = ("steps", "time_limit_min")
-LEASE_TIMEOUT_S = 120.0  # a lease whose heartbeat is older than this is stale
-HEARTBEAT_S = 15.0
 
 
 # ------------------------------------------------------------------------ the sweep file
@@ -76,6 +74,9 @@ class Sweep:
     max_retries: int
     text: str  # the sweep file as written (kept in ROOT/sweep.yaml)
     digest: str = ""
+    # Modules that register agents of other packages: imported by the driver and by every
+    # Ray worker before it builds a run (`imports:` in the file, or --import).
+    imports: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.digest = hashlib.sha256(self.text.encode()).hexdigest()
@@ -148,7 +149,7 @@ def _run_name(point: dict[str, Any], short: dict[str, str]) -> str:
     return re.sub(r"[^A-Za-z0-9_.=+-]", "_", "__".join(parts))
 
 
-def load_sweep(path: str | Path) -> Sweep:
+def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> Sweep:
     """Read and validate a sweep file: every key and value, every run's config, every
     task and agent, and that no two grid points make one config. Raises one AldaError
     naming the first problem (the key, its value and what is accepted); nothing is
@@ -172,6 +173,12 @@ def load_sweep(path: str | Path) -> Sweep:
     for key in data:
         if key not in SWEEP_KEYS:
             raise _unknown("sweep key", key, SWEEP_KEYS)
+    modules = data.get("imports") or []
+    if not isinstance(modules, list) or not all(isinstance(m, str) for m in modules):
+        raise AldaError("sweep key 'imports' is a list of module names that register agents "
+                        f"(e.g. [mypkg.toy]), got {_shown(modules)}")
+    modules = list(dict.fromkeys([*modules, *imports]))
+    import_agent_modules(modules)  # before the agents' names and settings are checked
     resources = _mapping(data, "resources", "cpus and gpus of one run, e.g. {cpus: 2, "
                                             "gpus: 0.5}")
     budget = _mapping(data, "budget", "steps and time_limit_min of one run, e.g. "
@@ -259,7 +266,8 @@ def load_sweep(path: str | Path) -> Sweep:
         runs.append(RunSpec(_run_name(point, short) or "run", str(chosen), overrides))
         points.append({k: pick for k, pick in zip(axes, picks)})
     _validate_runs(runs, points, labels)
-    return Sweep(str(data.get("name", path.stem)), runs, cpus, gpus, max_retries, text)
+    return Sweep(str(data.get("name", path.stem)), runs, cpus, gpus, max_retries, text,
+                 imports=modules)
 
 
 def _canonical(value: Any) -> Any:
@@ -460,84 +468,6 @@ def local_resources() -> list[dict[str, float]]:
     return [{"CPU": float(os.cpu_count() or 1), "GPU": float(gpus)}]
 
 
-# -------------------------------------------------------------------------------- leases
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-class Lease:
-    """The right to run one run directory: `ROOT/.leases/<name>.json` with host, pid, a
-    token and a heartbeat refreshed by a thread. Stale when its process is gone (same
-    host) or its heartbeat is older than LEASE_TIMEOUT_S (any host)."""
-
-    def __init__(self, path: Path):
-        self.path, self.token = path, uuid.uuid4().hex
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def _record(self) -> bytes:
-        return json.dumps({"host": socket.gethostname(), "pid": os.getpid(),
-                           "token": self.token, "heartbeat": time.time()}).encode()
-
-    @staticmethod
-    def holder(path: Path) -> dict[str, Any] | None:
-        """The live holder of a lease file, or None when absent or stale."""
-        try:
-            held = json.loads(path.read_text())
-        except (OSError, ValueError):
-            return None
-        if held.get("host") == socket.gethostname() and not _pid_alive(int(held["pid"])):
-            return None
-        if time.time() - float(held.get("heartbeat", 0)) > LEASE_TIMEOUT_S:
-            return None
-        return held
-
-    @classmethod
-    def acquire(cls, path: Path) -> Lease | None:
-        lease = cls(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            if cls.holder(path) is not None:
-                return None
-            lease._write()  # replace the stale one
-        else:
-            with os.fdopen(fd, "wb") as f:
-                f.write(lease._record())
-        time.sleep(0.05)  # two takers of one stale lease: the last writer keeps it
-        try:
-            if json.loads(path.read_text()).get("token") != lease.token:
-                return None
-        except (OSError, ValueError):
-            return None
-        lease._thread = threading.Thread(target=lease._beat, daemon=True)
-        lease._thread.start()
-        return lease
-
-    def _write(self) -> None:
-        tmp = self.path.with_name(self.path.name + f".{self.token}.tmp")
-        tmp.write_bytes(self._record())
-        os.replace(tmp, self.path)
-
-    def _beat(self) -> None:
-        while not self._stop.wait(HEARTBEAT_S):
-            with contextlib.suppress(OSError):
-                self._write()
-
-    def release(self) -> None:
-        self._stop.set()
-        with contextlib.suppress(OSError, ValueError):
-            if json.loads(self.path.read_text()).get("token") == self.token:
-                self.path.unlink()
-
-
 # ------------------------------------------------------------------------- one run (task)
 def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     """Run one grid point to its end, in this process: a new run, or `--resume` of an
@@ -550,6 +480,7 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     from alda.train import Trainer, make_config, resume_config
 
     tune_allocator()
+    import_agent_modules(spec.get("imports", []))  # this worker may be on another node
     root_dir, name = Path(root), spec["name"]
     lease = Lease.acquire(root_dir / ".leases" / f"{name}.json")
     if lease is None:
@@ -651,13 +582,14 @@ def progress_table(root: Path, sweep: Sweep, status: dict[str, Status]) -> str:
 
 # -------------------------------------------------------------------------------- driver
 def run_sweep(path: str | Path, root: str | Path, address: str | None = None,
-              refresh_s: float = 30.0, report: bool = True) -> int:
+              refresh_s: float = 30.0, report: bool = True,
+              imports: list[str] | tuple[str, ...] = ()) -> int:
     """Validate, then run every unfinished grid point on Ray; 0 when all are done, 1 when
     some failed or could not be adopted (a run of another config at its path)."""
     if isinstance(refresh_s, bool) or not isinstance(refresh_s, (int, float)) or \
             not math.isfinite(refresh_s) or refresh_s <= 0:
         raise AldaError(f"--refresh must be a number of seconds > 0, got {refresh_s}")
-    sweep = load_sweep(path)
+    sweep = load_sweep(path, imports)
     root = Path(root)
     check_root(root, sweep)
     if address is None:
@@ -692,7 +624,8 @@ def _drive(ray: Any, root: Path, sweep: Sweep, refresh_s: float, report: bool) -
         status[name].state = "running"
         spec = specs[name]
         futures[task.remote(str(root), {"name": name, "preset": spec.preset,
-                                        "overrides": spec.overrides})] = name
+                                        "overrides": spec.overrides,
+                                        "imports": sweep.imports})] = name
 
     def skip_done(name: str) -> None:
         """Count a finished run as done; a stale lease left by a worker killed between the
