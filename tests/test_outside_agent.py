@@ -119,3 +119,27 @@ def test_an_outside_agent_in_a_two_run_sweep(package, tmp_path):
         assert json.loads((run / "summary.json").read_text())
         assert json.loads((run / "meta.json").read_text())["agent"]["agent_module"] == \
             "mypkg.toy"
+
+
+def test_an_installed_package_declares_its_agent_through_an_entry_point(tmp_path,
+                                                                      monkeypatch):
+    """A package's `[project.entry-points."alda.agents"]` (its dist-info entry_points.txt)
+    makes the agent known by name: no --import, and it validates like a built-in one."""
+    from alda import agents
+    from alda.train import make_config
+
+    (tmp_path / "entrypkg").mkdir()
+    (tmp_path / "entrypkg" / "__init__.py").write_text("")
+    (tmp_path / "entrypkg" / "toy.py").write_text(
+        example_agent().replace('name = "toy"', 'name = "toy_ep"'))
+    info = tmp_path / "entrypkg-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: entrypkg\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[alda.agents]\ntoy_ep = entrypkg.toy:ToyAgent\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(agents.AGENTS, "toy_ep", raising=False)
+    assert "toy_ep" in agents.entry_point_names()
+    cfg = make_config("cpu", ["agent_name=toy_ep", "agent.shift_pad=2"])
+    assert cfg.agent["shift_pad"] == 2
+    assert agents.agent_class("toy_ep").__module__ == "entrypkg.toy"
+    monkeypatch.delitem(agents.AGENTS, "toy_ep")
