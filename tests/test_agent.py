@@ -211,6 +211,7 @@ def test_update_schedule_actor_and_targets_every_second_step():
     assert not all(torch.equal(p, q) for p, q in zip(a.actor.parameters(), actor_before))
 
 
+@pytest.mark.slow
 def test_one_encoder_pass_equals_separate_passes():
     """The fast path gives every loss and every parameter's update of the straightforward
     computation (each loss encoding its own full stacks)."""
@@ -293,6 +294,7 @@ def test_bf16_autocast_matches_fp32_losses():
         assert m16[k] == pytest.approx(m32[k], rel=0.05, abs=0.02), k
 
 
+@pytest.mark.slow
 def test_bf16_compiled_matches_fp32_losses():
     # The fastest setting on CPU (docs/benchmarks.md): compiled bf16 stacks, in which the
     # custom bf16 GroupNorm runs inside the compiled graphs.
@@ -303,6 +305,7 @@ def test_bf16_compiled_matches_fp32_losses():
     assert len(fast.fast._compiled) == 3
 
 
+@pytest.mark.slow
 def test_channels_last_layers_match_fp32_and_run_in_channels_last():
     from alda.agents.sac_alda import CONV_LAYER_NAMES
 
@@ -331,6 +334,7 @@ def test_unknown_channels_last_layer_is_one_clear_error():
         make("alda", OBS, 2, {"channels_last_layers": ["encoder.conv.0"]})
 
 
+@pytest.mark.slow
 def test_torch_compile_matches_eager_and_keeps_the_state_dict():
     ref, fast = paired_agents({"compile": "default"})
     batch = random_batch(b=4)

@@ -1,5 +1,6 @@
 """`alda bench`'s update timing: interleaved variants, FLOPs counted over real updates."""
 
+import pytest
 import torch
 
 from alda.bench import _filled_replay, time_updates
@@ -39,6 +40,7 @@ def test_tune_layers_times_every_conv_call_of_an_update_and_recommends_valid_lay
     make("alda", (9, 64, 64), 2, {"channels_last_layers": value})
 
 
+@pytest.mark.slow
 def test_release_like_variant_runs_the_same_update_in_a_default_allocator_process():
     from alda.runtime import tune_allocator
 

@@ -100,6 +100,7 @@ class Crash(Exception):
     pass
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["stage1-stop", "stage1-crash", "stage2-stop"])
 def test_a_run_stopped_or_killed_in_either_stage_resumes_there_exactly(
         tmp_path, full_darla, where):

@@ -21,6 +21,8 @@ from alda.train import Trainer, make_config
 RUN = TINY + ["train.steps=200", "train.checkpoint_every=40", "train.eval_every=100",
               "train.deterministic=true"]
 
+pytestmark = pytest.mark.slow  # long: .ci/run's second command
+
 
 def same_rows(a: Path, b: Path) -> None:
     """Every row of two CSVs equal in every column that is not wall-clock."""

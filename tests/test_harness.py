@@ -90,6 +90,7 @@ def printed_return(out: str) -> float:
     return float(line.split(": return ")[1].split()[0])
 
 
+@pytest.mark.slow
 def test_a_new_agent_is_one_file_through_every_public_command(tmp_path, capsys):
     assert "toy" in AGENTS
     run = tmp_path / "toy"
@@ -137,6 +138,7 @@ def test_reset_is_called_at_every_episode_start_in_training_and_evaluation(tmp_p
     assert trainer.agent.resets == 3 + 2 * 3
 
 
+@pytest.mark.slow
 def test_alda_eval_reproduces_the_runs_eval_csv(tmp_path, capsys):
     run = tmp_path / "alda"
     assert main(["train", "--out", str(run), *TINY, "train.steps=40", "train.eval_every=40",
@@ -152,6 +154,7 @@ def test_alda_eval_reproduces_the_runs_eval_csv(tmp_path, capsys):
     assert "seed 123" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_pretraining_phase_stopped_midway_resumes_exactly(tmp_path, monkeypatch):
     common = ["agent_name=alda", *TINY, "train.steps=60", "train.seed_updates=6",
               "train.eval_episodes=0", "train.deterministic=true", "train.log_every=2",

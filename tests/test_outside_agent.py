@@ -23,6 +23,8 @@ TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32"
         "train.log_every=20", "train.threads=1", "train.analysis_frames=0",
         "train.checkpoint_every=40", "agent.hidden_dim=16", "agent.embedding_size=16"]
 
+pytestmark = pytest.mark.slow  # long: .ci/run's second command
+
 
 def example_agent() -> str:
     """The first python block of docs/agents.md's "Write your own agent"."""

@@ -41,6 +41,7 @@ def _wait_for(path, timeout=120.0):
     assert path.exists(), path
 
 
+@pytest.mark.slow
 def test_a_run_directory_is_owned_by_one_live_process(tmp_path):
     """A second `alda train --out X`, and `--resume X`, while X trains are refused with
     one line naming the holder; once the holder is killed its lock is stale."""
@@ -79,6 +80,7 @@ def test_the_lock_is_released_when_a_run_fails_to_start(tmp_path):
     assert not (run / "run.lock").exists()
 
 
+@pytest.mark.slow
 def test_rotation_deletes_only_the_checkpoints_the_run_wrote(tmp_path):
     import shutil
 

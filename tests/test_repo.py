@@ -127,6 +127,7 @@ def test_a_sequence_longer_than_an_episode_is_one_clear_error(tmp_path):
                 quiet=True)
 
 
+@pytest.mark.slow
 def test_a_run_stopped_mid_episode_resumes_with_its_filter_exactly(tmp_path):
     Trainer(make_config("cpu", REPO_RUN), tmp_path / "full", quiet=True).run()
     t = Trainer(make_config("cpu", REPO_RUN), tmp_path / "run", quiet=True)

@@ -104,6 +104,7 @@ def _digest(mode: str) -> str:
                           text=True, check=True).stdout.strip()
 
 
+@pytest.mark.slow
 def test_tuned_allocator_trains_bit_identically():
     # The tuning changes where freed memory goes, never a computed value.
     tuned, default = _digest("tune"), _digest("default")

@@ -319,6 +319,7 @@ def _lease_pid(root: Path, name: str) -> int | None:
         return None
 
 
+@pytest.mark.slow
 def test_smoke_sweep_killed_midway_finishes_every_run_exactly_once(tmp_path):
     root = tmp_path / "smoke"
     cmd = [sys.executable, "-m", "alda.cli", "sweep", str(SMOKE), "--out", str(root),
@@ -406,6 +407,7 @@ def test_presets_and_settings_per_agent_are_checked(tmp_path, text, message):
         load_sweep(write(tmp_path, text))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="needs a machine without CUDA")
 def test_a_run_that_keeps_failing_is_retried_then_reported_and_the_others_finish(tmp_path):
     # train.device=cuda passes validation and fails when the run starts, on this machine.

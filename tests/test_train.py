@@ -117,6 +117,7 @@ def _cli(args: list[str], **kw) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
 
 
+@pytest.mark.slow
 def test_sigterm_checkpoints_and_says_how_to_resume(tmp_path):
     run = tmp_path / "run"
     proc = _cli(["train", "--out", str(run), *TINY, "train.steps=100000",
@@ -174,6 +175,7 @@ def test_refuses_to_start_without_disk_for_replay_and_checkpoints(tmp_path, monk
                 quiet=True)
 
 
+@pytest.mark.slow
 def test_evaluation_in_worker_processes_matches_in_process():
     from alda.agents import make
     from alda.evaluate import Evaluator

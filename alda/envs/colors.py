@@ -144,7 +144,7 @@ def load_presets(path: str | Path) -> list[ColorPreset]:
     except (OSError, ValueError, pickle.UnpicklingError, EOFError) as exc:
         raise AldaError(f"cannot read colour presets from {str(path)!r}: {exc}") from exc
     if not isinstance(items, (list, tuple)) or not items:
-        kind = "an empty list" if isinstance(items, (list, tuple)) else \
+        kind = "an empty list (no presets)" if isinstance(items, (list, tuple)) else \
             f"a {type(items).__name__}"
         raise AldaError(f"colour presets file {str(path)!r} holds {kind}, not a list of "
                         f"presets (each a mapping of {', '.join(PRESET_KEYS)} to RGB triples "
