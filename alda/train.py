@@ -108,6 +108,22 @@ def run_precision(cfg: Config, device: torch.device) -> tuple[str, str]:
     return resolve_precision(cfg.agent["precision"], device)
 
 
+def thread_policy(threads: int) -> str:
+    """Why the run uses the number of torch threads it does, for the log and meta.json."""
+    wait = os.environ.get("OMP_WAIT_POLICY", "unset")
+    if threads:
+        how = f"train.threads={threads}"
+    else:
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cpus = os.cpu_count() or 1
+        how = (f"train.threads=0: torch's default, one per core of the {cpus} CPUs this "
+               "process may run on; give each of several runs on one machine its own core "
+               "and train.threads=1")
+    return f"{how}; OMP_WAIT_POLICY={wait}"
+
+
 def _read_meta(run_dir: Path) -> dict[str, Any]:
     try:
         meta = json.loads((run_dir / "meta.json").read_text())
@@ -303,6 +319,10 @@ class Trainer:
         self.device = resolve_device(t.device)
         if t.threads:
             torch.set_num_threads(t.threads)
+        self.threads_why = thread_policy(t.threads)
+        if not quiet:
+            print(f"alda: {torch.get_num_threads()} torch threads ({self.threads_why})",
+                  flush=True)
         if t.deterministic:
             if self.device.type == "cuda":
                 # cuBLAS is deterministic only with a fixed workspace (CUDA docs,
@@ -363,6 +383,8 @@ class Trainer:
                            {"agent": agent_origin(type(self.agent)),
                             "allocator": allocator_state(),  # speed only: same results
                             "precision": self.precision, "precision_reason": why,
+                            "threads": torch.get_num_threads(),
+                            "threads_reason": self.threads_why,
                             "pretrain_updates": pretrain})
         self.log = TrainLog(self.run_dir, t.steps, self.state.step, quiet)
         if resume:

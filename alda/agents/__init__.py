@@ -54,6 +54,12 @@ def register(cls: type[Agent]) -> type[Agent]:
     return cls
 
 
+# The built-in agents: name -> file. Two files are named for the paper's rows rather than
+# for the agent name: `alda` is "SAC+ALDA" (sac_alda.py; `alda` alone is the package), and
+# `sac` is "pixel SAC" (pixel_sac.py; sac.py is the SAC core every agent here builds on).
+#   alda: sac_alda.py     alda_cg: alda_cg.py     alda_framestack: alda_framestack.py
+#   sac: pixel_sac.py     qlae: qlae.py           bioae: bioae.py      sac_ae: sac_ae.py
+#   svea: svea.py         darla: darla.py         repo: repo.py
 for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SACBioAE,
              SACAE, SVEA, DARLA, RePo):
     register(_cls)
