@@ -300,8 +300,6 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
 
     Returns summary numbers, the files written ("files") and the parts skipped with the
     reason ("skipped"). An agent without an encoder is an AldaError."""
-    from alda import analysis_figures as figures
-
     _require_latents(agent)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -321,87 +319,25 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
     # The latents the decoder and the critic read: after the agent's latent model where it
     # has one (associated, quantised...), else the encoder's output.
     read = "z_d" if "z_d" in data else "z"
-    views = {suite: {k: data[k] for k in ("z", "z_d", "codes") if k in data}}
-    gaps = {}
-    for name, shifted_env in (shifted or {}).items():
-        stacks, gaps[name] = replay(shifted_env, data, seed)
-        views[name] = latents_of(agent, stacks)
-        views[name]["images"] = stacks[:, -3:]
-    if gaps:
-        # 0 when each shifted frame shows exactly the state of the frame it pairs with.
-        summary["replay_max_physics_difference"] = max(gaps.values())
-
+    views = _suite_views(agent, data, suite, shifted or {}, seed, summary)
     if has_decoder(agent):
-        idx = np.linspace(0, len(data["images"]) - 1, 8).astype(int)
-        decoded = decode(agent, data[read])  # once: the figure shows 8 of them
-        figures.reconstructions(data["images"][idx], decoded[idx],
-                                f"reconstructions: {suite}, {at}", out / "reconstructions.png")
-        files.append("reconstructions.png")
-        mse = ((decoded.astype(np.float64) - data["images"]) / 255.0) ** 2
-        summary["psnr_db"] = float(np.mean(-10 * np.log10(mse.reshape(len(mse), -1).mean(1)
-                                                          + 1e-10)))
+        files += _reconstructions(agent, data, read, f"{suite}, {at}", out, summary)
     else:
         skip("reconstructions", agent.missing("decode_latents"))
-
     if has_association(agent):
         files += _association_parts(agent, data, views, suite, at, out, summary)
     else:
         skip("codebook usage, traversals and association",
              f"{agent.name} has no associative latent")
-
-    s = data["states"]
-    # Correlation of each latent with each state variable.
-    zc, sc = data[read] - data[read].mean(0), s - s.mean(0)
-    denom = np.outer(np.sqrt((zc**2).sum(0)), np.sqrt((sc**2).sum(0))) + 1e-12
-    corr = (zc.T @ sc) / denom
-    with open(out / "state_correlation.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["latent", *names])
-        for j, row in enumerate(corr):
-            w.writerow([j, *[f"{v:.4f}" for v in row]])
-    figures.heatmap(np.abs(corr), out / "state_correlation.png",
-                    f"|correlation| of latent and state: {suite}, {at}", names, "latent",
-                    "|Pearson correlation|", vmax=1.0)
-    files += ["state_correlation.png", "state_correlation.csv"]
-    summary["max_abs_state_correlation_per_latent"] = np.abs(corr).max(1).round(3).tolist()
-    summary["encoder_output_range"] = [float(data["z"].min()), float(data["z"].max())]
-
-    # What the critic sees: the (associated) latents of the whole stack, against the
-    # continuous ones before association (what the association keeps).
-    probe = {k: state_probe(data[k], s, groups=data["episodes"])
-             for k in ("z_d_stack", "z_stack") if k in data}
-    with open(out / "state_probe.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["features", *names])
-        for k, r2 in probe.items():
-            w.writerow([k, *["n/a" if np.isnan(v) else f"{v:.4f}" for v in r2]])
-    files.append("state_probe.csv")
-
-    def shown(r2: np.ndarray) -> list[float | None]:  # undefined (constant state): null
-        return [None if np.isnan(v) else round(float(v), 3) for v in r2]
-
-    if "z_d_stack" in probe:
-        summary["state_probe_r2_associated_stack"] = shown(probe["z_d_stack"])
-    summary["state_probe_r2_continuous_stack"] = shown(probe["z_stack"])
-
-    n_episodes = len(np.unique(data["episodes"]))
-    if len(s) < MIN_METRIC_FRAMES:
-        skip("disentanglement metrics", f"they need at least {MIN_METRIC_FRAMES} frames "
-             f"(got {len(s)}; alda analyze --frames)")
-    elif n_episodes < 2:
-        skip("disentanglement metrics", f"DCI fits on some episodes and scores on others, "
-             f"and the {len(s)} frames are one episode; give alda analyze --frames more "
-             "than one episode's agent steps")
+    files += _state_correlation(data, read, f"{suite}, {at}", out, summary)
+    files += _state_probe_part(data, out, summary)
+    why_not = _why_no_metrics(data)
+    if why_not:
+        skip("disentanglement metrics", why_not)
     else:
-        files += _disentanglement_parts(views, s, names, data["episodes"], read, at, out,
-                                        summary, seed)
-
-    first = data["episodes"] == 0
-    repeat = int(getattr(getattr(env, "unwrapped", env), "action_repeat", 1))
-    figures.trajectories(data[read][first], s[first], names, out / "latent_trajectories.png",
-                         f"first episode, {first.sum()} agent steps: {suite}, {at}", repeat)
-    files.append("latent_trajectories.png")
-
+        files += _disentanglement_parts(views, data["states"], names, data["episodes"], read,
+                                        at, out, summary, seed)
+    files += _trajectories(env, data, read, f"{suite}, {at}", out)
     summary["episode_returns"] = [
         round(float(data["rewards"][data["episodes"] == e].sum()), 1)
         for e in range(int(data["episodes"].max()) + 1)]
@@ -414,7 +350,111 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
     return summary
 
 
+def _suite_views(agent: Agent, data: dict[str, Any], suite: str, shifted: dict[str, Any],
+                 seed: int, summary: dict[str, Any]) -> dict[str, dict[str, np.ndarray]]:
+    """Suite -> the latents of `data`'s trajectory seen there: `suite`'s own, and each
+    shifted suite's from the same trajectory replayed in its environment (with its
+    images); adds the largest physics-state gap of the replays to `summary`."""
+    views = {suite: {k: data[k] for k in ("z", "z_d", "codes") if k in data}}
+    gaps = {}
+    for name, shifted_env in shifted.items():
+        stacks, gaps[name] = replay(shifted_env, data, seed)
+        views[name] = latents_of(agent, stacks)
+        views[name]["images"] = stacks[:, -3:]
+    if gaps:
+        # 0 when each shifted frame shows exactly the state of the frame it pairs with.
+        summary["replay_max_physics_difference"] = max(gaps.values())
+    return views
+
+
+def _reconstructions(agent: Agent, data: dict[str, Any], read: str, title: str, out: Path,
+                     summary: dict[str, Any]) -> list[str]:
+    """reconstructions.png (8 frames beside what their latents decode to) and the PSNR of
+    every frame's reconstruction (`psnr_db`)."""
+    from alda import analysis_figures as figures
+
+    idx = np.linspace(0, len(data["images"]) - 1, 8).astype(int)
+    decoded = decode(agent, data[read])  # once: the figure shows 8 of them
+    figures.reconstructions(data["images"][idx], decoded[idx],
+                            f"reconstructions: {title}", out / "reconstructions.png")
+    mse = ((decoded.astype(np.float64) - data["images"]) / 255.0) ** 2
+    summary["psnr_db"] = float(np.mean(-10 * np.log10(mse.reshape(len(mse), -1).mean(1)
+                                                      + 1e-10)))
+    return ["reconstructions.png"]
+
+
+def _state_correlation(data: dict[str, Any], read: str, title: str, out: Path,
+                       summary: dict[str, Any]) -> list[str]:
+    """state_correlation.csv/.png: the Pearson correlation of each latent with each state
+    variable; adds each latent's largest |correlation| and the encoder's output range."""
+    from alda import analysis_figures as figures
+
+    names, s = data["state_names"], data["states"]
+    zc, sc = data[read] - data[read].mean(0), s - s.mean(0)
+    denom = np.outer(np.sqrt((zc**2).sum(0)), np.sqrt((sc**2).sum(0))) + 1e-12
+    corr = (zc.T @ sc) / denom
+    with open(out / "state_correlation.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["latent", *names])
+        for j, row in enumerate(corr):
+            w.writerow([j, *[f"{v:.4f}" for v in row]])
+    figures.heatmap(np.abs(corr), out / "state_correlation.png",
+                    f"|correlation| of latent and state: {title}", names, "latent",
+                    "|Pearson correlation|", vmax=1.0)
+    summary["max_abs_state_correlation_per_latent"] = np.abs(corr).max(1).round(3).tolist()
+    summary["encoder_output_range"] = [float(data["z"].min()), float(data["z"].max())]
+    return ["state_correlation.png", "state_correlation.csv"]
+
+
+def _state_probe_part(data: dict[str, Any], out: Path, summary: dict[str, Any]) -> list[str]:
+    """state_probe.csv: how much of the state a linear probe reads from what the critic
+    sees, the (associated) latents of the whole stack, against the continuous ones before
+    association (what the association keeps)."""
+    probe = {k: state_probe(data[k], data["states"], groups=data["episodes"])
+             for k in ("z_d_stack", "z_stack") if k in data}
+    with open(out / "state_probe.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["features", *data["state_names"]])
+        for k, r2 in probe.items():
+            w.writerow([k, *["n/a" if np.isnan(v) else f"{v:.4f}" for v in r2]])
+
+    def shown(r2: np.ndarray) -> list[float | None]:  # undefined (constant state): null
+        return [None if np.isnan(v) else round(float(v), 3) for v in r2]
+
+    if "z_d_stack" in probe:
+        summary["state_probe_r2_associated_stack"] = shown(probe["z_d_stack"])
+    summary["state_probe_r2_continuous_stack"] = shown(probe["z_stack"])
+    return ["state_probe.csv"]
+
+
+def _trajectories(env: Any, data: dict[str, Any], read: str, title: str,
+                  out: Path) -> list[str]:
+    """latent_trajectories.png: the latents beside the state over the first episode."""
+    from alda import analysis_figures as figures
+
+    first = data["episodes"] == 0
+    repeat = int(getattr(getattr(env, "unwrapped", env), "action_repeat", 1))
+    figures.trajectories(data[read][first], data["states"][first], data["state_names"],
+                         out / "latent_trajectories.png",
+                         f"first episode, {first.sum()} agent steps: {title}", repeat)
+    return ["latent_trajectories.png"]
+
+
 MIN_METRIC_FRAMES = 50  # below this the held-out fifth of DCI has too few samples
+
+
+def _why_no_metrics(data: dict[str, Any]) -> str:
+    """Why the disentanglement metrics cannot be scored on `data` ("" when they can)."""
+    frames = len(data["states"])
+    if frames < MIN_METRIC_FRAMES:
+        return (f"they need at least {MIN_METRIC_FRAMES} frames (got {frames}; alda analyze "
+                "--frames)")
+    if len(np.unique(data["episodes"])) < 2:
+        return (f"DCI fits on some episodes and scores on others, and the {frames} frames "
+                "are one episode; give alda analyze --frames more than one episode's agent "
+                "steps")
+    return ""
+
 
 def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.ndarray,
                            names: list[str], episodes: np.ndarray, read: str, at: str,

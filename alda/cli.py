@@ -223,11 +223,8 @@ def _bench(args: argparse.Namespace) -> int:
     return bench_main(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="alda", description="ALDA: train, evaluate, "
-                                     "benchmark, and look at the environments.")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_train_parser(sub: argparse._SubParsersAction) -> None:
+    """`alda train`: a new run from a preset or YAML file, or `--resume` of one."""
     p = sub.add_parser("train", help="train an agent (no arguments: a small CPU experiment)")
     add_import_option(p)
     p.add_argument("overrides", nargs="*", help="key=value config overrides, e.g. "
@@ -244,6 +241,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="list every config key with its default and what it does")
     p.set_defaults(func=_train)
 
+
+def _add_eval_parser(sub: argparse._SubParsersAction) -> None:
+    """`alda eval`: a checkpoint on one suite."""
     p = sub.add_parser("eval", help="evaluate a checkpoint on a suite (by default with the "
                        "run's own seeds: the run's eval.csv value for that step)")
     add_import_option(p)
@@ -258,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", help="save the first episode as this mp4 file")
     p.set_defaults(func=_eval)
 
+
+def _add_analyze_parser(sub: argparse._SubParsersAction) -> None:
+    """`alda analyze`: what a checkpoint's representation and critic hold."""
     p = sub.add_parser("analyze", help="disentanglement metrics (MIG, DCI, SAP) against "
                        "the simulator's state, the association under visual shifts, "
                        "reconstructions, traversals, latent trajectories and critic values "
@@ -275,6 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="analysis")
     p.set_defaults(func=_analyze)
 
+
+def _add_compare_parser(sub: argparse._SubParsersAction) -> None:
+    """`alda compare`: several runs' evaluation curves in one figure."""
     p = sub.add_parser("compare", help="evaluation curves of several runs against steps and "
                        "wall-clock, and when each first reaches a return")
     p.add_argument("runs", nargs="+", metavar="RUN_DIR")
@@ -284,6 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="compare.png")
     p.set_defaults(func=_compare)
 
+
+def _add_report_parser(sub: argparse._SubParsersAction) -> None:
+    """`alda report`: runs grouped by task and agent, with intervals over seeds."""
     p = sub.add_parser("report", help="runs grouped by task and agent: curves over seeds "
                        "per suite with intervals labelled by n (95%% bootstrap from 5 runs, "
                        "a t-interval of the mean below), final returns at a common step, "
@@ -297,6 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     p.set_defaults(func=_report)
 
+
+def _add_sweep_parser(sub: argparse._SubParsersAction) -> None:
+    """`alda sweep`: a grid of runs on Ray."""
     p = sub.add_parser("sweep", help="a grid of runs (tasks x agents x seeds x any config "
                        "key) on Ray, resumable; the report at the end")
     add_import_option(p)
@@ -312,6 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="validate the sweep file and list its runs; start nothing")
     p.set_defaults(func=_sweep)
 
+
+def _add_bench_parser(sub: argparse._SubParsersAction) -> None:
+    """`alda bench`: update and environment speed."""
     p = sub.add_parser("bench", help="update and environment speed benchmark")
     add_import_option(p)
     p.add_argument("overrides", nargs="*", help="the agent's settings, agent.KEY=VALUE "
@@ -333,6 +348,21 @@ def build_parser() -> argparse.ArgumentParser:
                    "print the agent.channels_last_layers value that suits this machine, "
                    "and time the update with it too")
     p.set_defaults(func=_bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `alda` parser: a subparser per command, each with its handler as `func`."""
+    parser = argparse.ArgumentParser(prog="alda", description="ALDA: train, evaluate, "
+                                     "benchmark, and look at the environments.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    # In this order in `alda --help`.
+    _add_train_parser(sub)
+    _add_eval_parser(sub)
+    _add_analyze_parser(sub)
+    _add_compare_parser(sub)
+    _add_report_parser(sub)
+    _add_sweep_parser(sub)
+    _add_bench_parser(sub)
 
     from alda.envs.cli import add_envs_parser
 

@@ -458,7 +458,21 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
     dis = disentanglement_table(groups)
     counted = {p for r in [*finals, *dis] for p in r["paths"]}
     left_out = sorted(r.path.name for r in runs if str(r.path) not in counted)
-    with open(out / "final_returns.csv", "w", newline="") as f:
+    _write_final_returns(out / "final_returns.csv", finals)
+    lines = _intro_lines(len(counted), left_out, reps, seed)
+    for task in groups:
+        lines += _task_lines(task, [r for r in finals if r["task"] == task],
+                             [r for r in dis if r["task"] == task])
+    if dis:
+        _write_disentanglement(out / "disentanglement.csv", dis)
+    (out / "report.md").write_text("\n".join(lines))
+    return {"runs": len(counted), "loaded": len(runs), "figures": [str(p) for p in figures],
+            "final": finals, "disentanglement": dis}
+
+
+def _write_final_returns(path: Path, finals: list[dict[str, Any]]) -> None:
+    """final_returns.csv: a row of `final_table` per task, agent and suite."""
+    with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["task", "agent", "suite", "runs", "n", "at_step", "centre", "value",
                     "ci_low", "ci_high", "interval", "iqm", "mean", "std", "final_returns",
@@ -471,7 +485,26 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
                         f"{r['std']:.2f}", " ".join(map(str, r["finals"])),
                         " ".join(map(str, r["steps"])), " ".join(map(str, r["last_returns"])),
                         " ".join(map(str, r["last_steps"]))])
-    lines = [f"# Report over {len(counted)} runs", ""]
+
+
+def _write_disentanglement(path: Path, dis: list[dict[str, Any]]) -> None:
+    """disentanglement.csv: a row of `disentanglement_table` per task, agent, suite and
+    latent kind (its paths left out)."""
+    fields = ["task", "agent", "suite", "latents", "runs",
+              *(f"{m}{s}" for m in METRICS for s in ("", "_std", "_n")),
+              "frames_min", "frames_max"]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+        w.writeheader()
+        for r in dis:
+            w.writerow({k: f"{v:.4f}" if isinstance(v, float) else "" if v is None else v
+                        for k, v in r.items()})
+
+
+def _intro_lines(counted: int, left_out: list[str], reps: int, seed: int) -> list[str]:
+    """report.md's title, the runs left out, and what the final returns and the intervals
+    are."""
+    lines = [f"# Report over {counted} runs", ""]
     if left_out:
         lines += [f"Left out, with no agent evaluation or disentanglement numbers: "
                   f"{', '.join(left_out)}.", ""]
@@ -489,46 +522,46 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
               "IQM, which then drops one run from each end, is given beside it); with n = 1 "
               "no interval. The figures' bands follow the same rule at each step. std: "
               "sample standard deviation (ddof=1), n/a for one run.", ""]
-    for task in groups:
-        lines += [f"## {task}", "", f"![{task}]({task}.png)", "",
-                  "| agent | suite | runs | at step | final return [interval] | interval | "
-                  "mean +- std | each run (step) |", "|---|---|---|---|---|---|---|---|"]
-        for r in (r for r in finals if r["task"] == task):
-            each = ", ".join(f"{v} ({s})" for v, s in zip(r["last_returns"], r["last_steps"]))
-            at = NO_COMMON_STEP if r["at_step"] is None else str(r["at_step"])
-            lines.append(f"| {r['agent']} | {r['suite']} | {r['runs']} | {at} | "
-                         f"{_final_cell(r)} | {r['interval']} | {r['mean']:.1f} +- "
-                         f"{_cell(r['std'])} | {each} |")
-        task_dis = [r for r in dis if r["task"] == task]
-        if task_dis:
-            frames = any(r["frames_min"] is not None for r in task_dis)
-            lines += ["", "Disentanglement of the runs' last checkpoints against the "
-                      "simulator's state (alda analyze): mean +- sample std (ddof=1; n/a for "
-                      "one run) over the runs with analysis/; (n=k) where only k of them "
-                      "have a number for the metric."
-                      + (" frames: the frames each run was scored on (min-max); MIG's "
-                         "estimate depends on it." if frames else ""), "",
-                      "| agent | suite | latents | runs | MIG | DCI D | DCI C | DCI I | SAP |"
-                      + (" frames |" if frames else ""),
-                      "|---|---|---|---|---|---|---|---|---|" + ("---|" if frames else "")]
-            for r in task_dis:
-                lines.append(f"| {r['agent']} | {r['suite']} | {r['latents']} | {r['runs']} | "
-                             + " | ".join(_metric_cell(r, m) for m in METRICS) + " |"
-                             + (f" {_frames(r)} |" if frames else ""))
-        lines.append("")
+    return lines
+
+
+def _task_lines(task: str, finals: list[dict[str, Any]],
+                dis: list[dict[str, Any]]) -> list[str]:
+    """report.md's section of one task: its figure, its final-return table and, where its
+    runs have them, its disentanglement table (`finals` and `dis`: the task's rows)."""
+    lines = [f"## {task}", "", f"![{task}]({task}.png)", "",
+             "| agent | suite | runs | at step | final return [interval] | interval | "
+             "mean +- std | each run (step) |", "|---|---|---|---|---|---|---|---|"]
+    for r in finals:
+        each = ", ".join(f"{v} ({s})" for v, s in zip(r["last_returns"], r["last_steps"]))
+        at = NO_COMMON_STEP if r["at_step"] is None else str(r["at_step"])
+        lines.append(f"| {r['agent']} | {r['suite']} | {r['runs']} | {at} | "
+                     f"{_final_cell(r)} | {r['interval']} | {r['mean']:.1f} +- "
+                     f"{_cell(r['std'])} | {each} |")
     if dis:
-        fields = ["task", "agent", "suite", "latents", "runs",
-                  *(f"{m}{s}" for m in METRICS for s in ("", "_std", "_n")),
-                  "frames_min", "frames_max"]
-        with open(out / "disentanglement.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-            w.writeheader()
-            for r in dis:
-                w.writerow({k: f"{v:.4f}" if isinstance(v, float) else "" if v is None else v
-                            for k, v in r.items()})
-    (out / "report.md").write_text("\n".join(lines))
-    return {"runs": len(counted), "loaded": len(runs), "figures": [str(p) for p in figures],
-            "final": finals, "disentanglement": dis}
+        lines += _disentanglement_lines(dis)
+    lines.append("")
+    return lines
+
+
+def _disentanglement_lines(dis: list[dict[str, Any]]) -> list[str]:
+    """report.md's disentanglement table of one task, with a frames column where the runs'
+    CSVs have one."""
+    frames = any(r["frames_min"] is not None for r in dis)
+    lines = ["", "Disentanglement of the runs' last checkpoints against the "
+             "simulator's state (alda analyze): mean +- sample std (ddof=1; n/a for "
+             "one run) over the runs with analysis/; (n=k) where only k of them "
+             "have a number for the metric."
+             + (" frames: the frames each run was scored on (min-max); MIG's "
+                "estimate depends on it." if frames else ""), "",
+             "| agent | suite | latents | runs | MIG | DCI D | DCI C | DCI I | SAP |"
+             + (" frames |" if frames else ""),
+             "|---|---|---|---|---|---|---|---|---|" + ("---|" if frames else "")]
+    for r in dis:
+        lines.append(f"| {r['agent']} | {r['suite']} | {r['latents']} | {r['runs']} | "
+                     + " | ".join(_metric_cell(r, m) for m in METRICS) + " |"
+                     + (f" {_frames(r)} |" if frames else ""))
+    return lines
 
 
 def check_one_task(runs: list[Run]) -> str:

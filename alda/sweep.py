@@ -155,6 +155,20 @@ def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> S
     naming the first problem (the key, its value and what is accepted); nothing is
     started."""
     path = Path(path)
+    text, data = _read_sweep_file(path)
+    modules = _import_modules(data, imports)  # before the agents' names and settings
+    cpus, gpus, budget, max_retries = _resources_and_budget(data)
+    axes, labels = _axes(data)
+    shared, per_agent = _shared_overrides(data, budget, axes)
+    preset = _preset(data, axes)
+    runs, points = _grid_runs(axes, shared, per_agent, preset, threads=max(1, int(cpus)))
+    _validate_runs(runs, points, labels)
+    return Sweep(str(data.get("name", path.stem)), runs, cpus, gpus, max_retries, text,
+                 imports=modules)
+
+
+def _read_sweep_file(path: Path) -> tuple[str, dict[Any, Any]]:
+    """The sweep file's text and its mapping, whose keys are all SWEEP_KEYS."""
     if not path.is_file():
         raise AldaError(f"sweep file not found: {path}")
     try:
@@ -173,12 +187,24 @@ def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> S
     for key in data:
         if key not in SWEEP_KEYS:
             raise _unknown("sweep key", key, SWEEP_KEYS)
+    return text, data
+
+
+def _import_modules(data: dict[Any, Any], imports: list[str] | tuple[str, ...]) -> list[str]:
+    """Import the file's `imports:` and `imports` (--import), once each and in that order,
+    so that the agents they register can be checked; returns them."""
     modules = data.get("imports") or []
     if not isinstance(modules, list) or not all(isinstance(m, str) for m in modules):
         raise AldaError("sweep key 'imports' is a list of module names that register agents "
                         f"(e.g. [mypkg.toy]), got {_shown(modules)}")
     modules = list(dict.fromkeys([*modules, *imports]))
-    import_agent_modules(modules)  # before the agents' names and settings are checked
+    import_agent_modules(modules)
+    return modules
+
+
+def _resources_and_budget(data: dict[Any, Any]) -> tuple[float, float, dict[Any, Any], int]:
+    """One run's CPUs and GPUs, its budget (`budget:` as written, checked) and
+    max_retries."""
     resources = _mapping(data, "resources", "cpus and gpus of one run, e.g. {cpus: 2, "
                                             "gpus: 0.5}")
     budget = _mapping(data, "budget", "steps and time_limit_min of one run, e.g. "
@@ -204,9 +230,14 @@ def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> S
                 "a number of minutes >= 0 (0: no limit)")
     max_retries = _number(data.get("max_retries", 2), "max_retries",
                           "a whole number >= 0", whole=True)
+    return cpus, gpus, budget, max_retries
 
+
+def _axes(data: dict[Any, Any]) -> tuple[dict[str, list[Any]], dict[str, str]]:
+    """The grid's axes (config key -> its values: tasks, agents, seeds, then `grid:`) and
+    the sweep key that lists each axis's values, for messages."""
     axes: dict[str, list[Any]] = {}
-    labels: dict[str, str] = {}  # config key -> the sweep key that lists its values
+    labels: dict[str, str] = {}
     for key, config_key in (("tasks", "env.task"), ("agents", "agent_name"),
                             ("seeds", "train.seed")):
         if key in data:
@@ -220,6 +251,13 @@ def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> S
     for key, values in grid.items():
         axes[str(key)] = _as_list(values, f"grid.{key}")
         labels[str(key)] = f"grid.{key}"
+    return axes, labels
+
+
+def _shared_overrides(data: dict[Any, Any], budget: dict[Any, Any],
+                      axes: dict[str, list[Any]]) -> tuple[list[str], dict[Any, Any]]:
+    """The overrides every run shares (`settings:`, then the budget) and `agent_settings:`
+    (agent -> its own settings), checked to name only the sweep's agents."""
     settings = _mapping(data, "settings", "config keys to values, e.g. "
                                           "{train.batch_size: 128}")
     shared = [f"{k}={_value_text(_expand(v, f'settings.{k}'))}" for k, v in settings.items()]
@@ -233,18 +271,30 @@ def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> S
         if str(agent) not in [str(a) for a in axes.get("agent_name", [])]:
             raise AldaError(f"agent_settings names {agent!r}, which is not among the sweep's "
                             "agents")
-    threads = max(1, int(cpus))
+    return shared, per_agent
+
+
+def _preset(data: dict[Any, Any], axes: dict[str, list[Any]]) -> str | dict[Any, Any]:
+    """`preset:`: one preset name or file, or a mapping that names one for every agent of
+    the sweep (each agent's own preset: its agent-specific settings)."""
     preset = data.get("preset", "cpu")
     if not isinstance(preset, (str, dict)):
         raise AldaError("sweep key 'preset' is a preset name or file, or a mapping of agents "
                         f"to presets; got {_shown(preset)}")
-    if isinstance(preset, dict):  # each agent's own preset (its agent-specific settings)
+    if isinstance(preset, dict):
         agents = [str(a) for a in axes.get("agent_name", [])]
         missing = [a for a in agents if a not in preset]
         if not agents or missing:
             raise AldaError("preset maps agents to presets, so every agent of the sweep "
                             f"needs one; missing: {', '.join(missing) or 'an agents list'}")
+    return preset
 
+
+def _grid_runs(axes: dict[str, list[Any]], shared: list[str], per_agent: dict[Any, Any],
+               preset: str | dict[Any, Any], threads: int
+               ) -> tuple[list[RunSpec], list[dict[str, tuple[int, Any]]]]:
+    """A RunSpec per point of the grid (the product of the axes, in their order), and per
+    point the (position, value) it took from each axis (for _validate_runs' messages)."""
     short = {k: k.rsplit(".", 1)[-1] for k in axes}
     if len(set(short.values())) < len(short):  # two keys end alike: name them in full
         short = {k: k for k in axes}
@@ -256,18 +306,23 @@ def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> S
                               for k, v in own.items()]
         overrides += [f"{k}={_value_text(v)}" for k, v in point.items()] + [
             f"train.threads={threads}"]
-        chosen = preset[str(point["agent_name"])] if isinstance(preset, dict) else preset
-        if isinstance(chosen, dict):  # the agent's preset per task
-            task = str(point.get("env.task"))
-            if task not in chosen:
-                raise AldaError(f"preset of {point['agent_name']} names no preset for "
-                                f"task {task}; it has {', '.join(map(str, chosen))}")
-            chosen = chosen[task]
-        runs.append(RunSpec(_run_name(point, short) or "run", str(chosen), overrides))
+        chosen = _point_preset(preset, point)
+        runs.append(RunSpec(_run_name(point, short) or "run", chosen, overrides))
         points.append({k: pick for k, pick in zip(axes, picks)})
-    _validate_runs(runs, points, labels)
-    return Sweep(str(data.get("name", path.stem)), runs, cpus, gpus, max_retries, text,
-                 imports=modules)
+    return runs, points
+
+
+def _point_preset(preset: str | dict[Any, Any], point: dict[str, Any]) -> str:
+    """The preset of one grid point: the sweep's, or its agent's (per task, where the
+    agent's is a mapping of tasks to presets)."""
+    chosen = preset[str(point["agent_name"])] if isinstance(preset, dict) else preset
+    if isinstance(chosen, dict):  # the agent's preset per task
+        task = str(point.get("env.task"))
+        if task not in chosen:
+            raise AldaError(f"preset of {point['agent_name']} names no preset for "
+                            f"task {task}; it has {', '.join(map(str, chosen))}")
+        chosen = chosen[task]
+    return str(chosen)
 
 
 def _canonical(value: Any) -> Any:
@@ -612,116 +667,164 @@ def run_sweep(path: str | Path, root: str | Path, address: str | None = None,
 
 
 def _drive(ray: Any, root: Path, sweep: Sweep, refresh_s: float, report: bool) -> int:
-    task = ray.remote(execute_run).options(num_cpus=sweep.cpus, num_gpus=sweep.gpus,
-                                           max_retries=0)
-    status = {s.name: Status() for s in sweep.runs}
-    specs = {s.name: s for s in sweep.runs}
-    futures: dict[Any, str] = {}
-    retry_at: dict[str, float] = {}
+    """Run the sweep's unfinished grid points as Ray tasks until each is done, failed or a
+    mismatch, with a progress table every `refresh_s` seconds and whenever a run changes
+    state; then the summary (and, with `report`, the report over the done runs). 0 when
+    none failed or mismatched, else 1."""
+    driver = _Driver(ray, root, sweep)
+    driver.start()
+    driver.wait_all(refresh_s)
+    return driver.summary(report)
 
-    def submit(name: str) -> None:
-        status[name].attempts += 1
-        status[name].state = "running"
-        spec = specs[name]
-        futures[task.remote(str(root), {"name": name, "preset": spec.preset,
-                                        "overrides": spec.overrides,
-                                        "imports": sweep.imports})] = name
 
-    def skip_done(name: str) -> None:
+class _Driver:
+    """The grid points' states, the tasks in flight (Ray future -> run name) and the runs
+    to look at again later (name -> when: a lease held elsewhere)."""
+
+    def __init__(self, ray: Any, root: Path, sweep: Sweep) -> None:
+        self.ray, self.root, self.sweep = ray, root, sweep
+        self.task = ray.remote(execute_run).options(num_cpus=sweep.cpus, num_gpus=sweep.gpus,
+                                                    max_retries=0)
+        self.status = {s.name: Status() for s in sweep.runs}
+        self.specs = {s.name: s for s in sweep.runs}
+        self.futures: dict[Any, str] = {}
+        self.retry_at: dict[str, float] = {}
+
+    def submit(self, name: str) -> None:
+        self.status[name].attempts += 1
+        self.status[name].state = "running"
+        spec = self.specs[name]
+        self.futures[self.task.remote(str(self.root), {
+            "name": name, "preset": spec.preset, "overrides": spec.overrides,
+            "imports": self.sweep.imports})] = name
+
+    def skip_done(self, name: str) -> None:
         """Count a finished run as done; a stale lease left by a worker killed between the
         run's summary and its release goes (the run itself is not opened)."""
-        status[name].state = "done"
-        lease = root / ".leases" / f"{name}.json"
+        self.status[name].state = "done"
+        lease = self.root / ".leases" / f"{name}.json"
         if lease.exists() and Lease.holder(lease) is None:
             with contextlib.suppress(OSError):
                 lease.unlink()
 
-    def adoptable(name: str) -> bool:
+    def adoptable(self, name: str) -> bool:
         """False (and the state mismatch) where ROOT/<name> holds a run of another config."""
-        differences = config_mismatch(root / name, specs[name].config)
+        differences = config_mismatch(self.root / name, self.specs[name].config)
         if differences:
-            status[name].state, status[name].differences = "mismatch", differences
+            self.status[name].state, self.status[name].differences = "mismatch", differences
         return not differences
 
-    for name in specs:
-        if not adoptable(name):
-            continue
-        if run_state(root / name) == "done":
-            skip_done(name)  # skipped: never opened for writing
-        elif Lease.holder(root / ".leases" / f"{name}.json") is not None:
-            status[name].state, retry_at[name] = "waiting", time.time()
-        else:
-            submit(name)
-    print(progress_table(root, sweep, status), flush=True)
-    last_print = time.time()
-    while futures or retry_at:
-        ready, _ = ray.wait(list(futures), num_returns=1, timeout=min(refresh_s, 5.0))
-        changed = False
-        for ref in ready:
-            name = futures.pop(ref)
-            changed = True
-            try:
-                result = ray.get(ref)
-            except Exception as exc:  # the task raised, or its worker died
-                message = str(exc).strip().splitlines()
-                status[name].error = message[-1] if message else type(exc).__name__
-                if status[name].attempts <= sweep.max_retries:
-                    submit(name)
-                else:
-                    status[name].state = "failed"
+    def start(self) -> None:
+        """Submit every grid point that is neither done, a mismatch nor alive elsewhere."""
+        for name in self.specs:
+            if not self.adoptable(name):
                 continue
-            if result["status"] == "done":
-                status[name].state = "done"
-            elif result["status"] == "mismatch":  # placed there while it was queued
-                status[name].state = "mismatch"
-                status[name].differences = list(result["differences"])
-            elif result["status"] == "busy":  # alive elsewhere: look again later
-                status[name].state, retry_at[name] = "waiting", time.time() + 10
-                status[name].attempts -= 1
-            else:  # stopped by a signal to its worker: resume it
-                submit(name)
-        for name, when in list(retry_at.items()):
-            if time.time() >= when:
-                del retry_at[name]
-                if not adoptable(name):
-                    pass
-                elif run_state(root / name) == "done":
-                    skip_done(name)
-                elif Lease.holder(root / ".leases" / f"{name}.json") is None:
-                    submit(name)
-                else:
-                    retry_at[name] = time.time() + 10
-                changed = True
-        if changed or time.time() - last_print >= refresh_s:
-            print(progress_table(root, sweep, status), flush=True)
-            last_print = time.time()
-    failed = [n for n, s in status.items() if s.state == "failed"]
-    for name in failed:
-        print(f"\nrun {name} failed after {status[name].attempts} attempts: "
-              f"{status[name].error}\nlast lines of {root / '.logs' / (name + '.log')}:")
-        print("\n".join("  " + line for line in last_lines(root / ".logs" / f"{name}.log")))
-    mismatched = [n for n, s in status.items() if s.state == "mismatch"]
-    for name in mismatched:
-        print(f"\nrun {name} not adopted: {root / name} holds a run of another config "
-              f"({describe_mismatch(status[name].differences)}); it was not counted, resumed "
-              "or touched: move it out of the sweep's root to run this grid point there")
-    done = [root / n for n, s in status.items() if s.state == "done"]
-    reported = ""
-    if report and done:
-        from alda.report import report as write_report
+            if run_state(self.root / name) == "done":
+                self.skip_done(name)  # skipped: never opened for writing
+            elif Lease.holder(self.root / ".leases" / f"{name}.json") is not None:
+                self.status[name].state, self.retry_at[name] = "waiting", time.time()
+            else:
+                self.submit(name)
 
+    def wait_all(self, refresh_s: float) -> None:
+        """Handle each finished task and each run due for another look until none is left,
+        printing the progress table as it goes."""
+        print(progress_table(self.root, self.sweep, self.status), flush=True)
+        last_print = time.time()
+        while self.futures or self.retry_at:
+            ready, _ = self.ray.wait(list(self.futures), num_returns=1,
+                                     timeout=min(refresh_s, 5.0))
+            changed = False
+            for ref in ready:
+                self.finished(ref)
+                changed = True
+            changed = self.look_again() or changed
+            if changed or time.time() - last_print >= refresh_s:
+                print(progress_table(self.root, self.sweep, self.status), flush=True)
+                last_print = time.time()
+
+    def finished(self, ref: Any) -> None:
+        """A task's end: done, a mismatch, busy (look again later) or stopped (resume)."""
+        name = self.futures.pop(ref)
         try:
-            result = write_report([str(p) for p in done], root / "report")
-        except AldaError as exc:
-            print(f"\nno report: {exc}")
-            reported = ", no report"
+            result = self.ray.get(ref)
+        except Exception as exc:  # the task raised, or its worker died
+            self.failed_attempt(name, exc)
+            return
+        st = self.status[name]
+        if result["status"] == "done":
+            st.state = "done"
+        elif result["status"] == "mismatch":  # placed there while it was queued
+            st.state = "mismatch"
+            st.differences = list(result["differences"])
+        elif result["status"] == "busy":  # alive elsewhere: look again later
+            st.state, self.retry_at[name] = "waiting", time.time() + 10
+            st.attempts -= 1
+        else:  # stopped by a signal to its worker: resume it
+            self.submit(name)
+
+    def failed_attempt(self, name: str, exc: Exception) -> None:
+        """Keep the error's last line; retry while attempts are left, else failed."""
+        message = str(exc).strip().splitlines()
+        self.status[name].error = message[-1] if message else type(exc).__name__
+        if self.status[name].attempts <= self.sweep.max_retries:
+            self.submit(name)
         else:
-            counted = int(result.get("runs", len(done)))  # the runs its tables hold
-            left = f" ({len(done) - counted} of the {len(done)} done runs left out, see " \
-                "report.md)" if counted < len(done) else ""
-            print(f"report over {counted} run{'s' * (counted != 1)}{left}: "
-                  f"{root / 'report' / 'report.md'}")
-            reported = f", {counted} in the report"
-    print(f"sweep {sweep.name}: {len(done)} done, {len(failed)} failed, {len(mismatched)} "
-          f"mismatch{reported}")
-    return 0 if not failed and not mismatched else 1
+            self.status[name].state = "failed"
+
+    def look_again(self) -> bool:
+        """Each waiting run whose time has come: done, a mismatch, submitted once its lease
+        is free, or another wait; True when any was looked at."""
+        changed = False
+        for name, when in list(self.retry_at.items()):
+            if time.time() >= when:
+                del self.retry_at[name]
+                if not self.adoptable(name):
+                    pass
+                elif run_state(self.root / name) == "done":
+                    self.skip_done(name)
+                elif Lease.holder(self.root / ".leases" / f"{name}.json") is None:
+                    self.submit(name)
+                else:
+                    self.retry_at[name] = time.time() + 10
+                changed = True
+        return changed
+
+    def summary(self, report: bool) -> int:
+        """Print the failed runs with their last log lines, the mismatches, the report line
+        and the counts; 0 when none failed or mismatched, else 1."""
+        root, status = self.root, self.status
+        failed = [n for n, s in status.items() if s.state == "failed"]
+        for name in failed:
+            print(f"\nrun {name} failed after {status[name].attempts} attempts: "
+                  f"{status[name].error}\nlast lines of {root / '.logs' / (name + '.log')}:")
+            print("\n".join("  " + line for line in last_lines(root / ".logs" / f"{name}.log")))
+        mismatched = [n for n, s in status.items() if s.state == "mismatch"]
+        for name in mismatched:
+            print(f"\nrun {name} not adopted: {root / name} holds a run of another config "
+                  f"({describe_mismatch(status[name].differences)}); it was not counted, "
+                  "resumed or touched: move it out of the sweep's root to run this grid point "
+                  "there")
+        done = [root / n for n, s in status.items() if s.state == "done"]
+        reported = _sweep_report(root, done) if report and done else ""
+        print(f"sweep {self.sweep.name}: {len(done)} done, {len(failed)} failed, "
+              f"{len(mismatched)} mismatch{reported}")
+        return 0 if not failed and not mismatched else 1
+
+
+def _sweep_report(root: Path, done: list[Path]) -> str:
+    """Write ROOT/report over the done runs and print where; returns what the summary line
+    adds (how many runs the report holds, or that there is none)."""
+    from alda.report import report as write_report
+
+    try:
+        result = write_report([str(p) for p in done], root / "report")
+    except AldaError as exc:
+        print(f"\nno report: {exc}")
+        return ", no report"
+    counted = int(result.get("runs", len(done)))  # the runs its tables hold
+    left = f" ({len(done) - counted} of the {len(done)} done runs left out, see " \
+        "report.md)" if counted < len(done) else ""
+    print(f"report over {counted} run{'s' * (counted != 1)}{left}: "
+          f"{root / 'report' / 'report.md'}")
+    return f", {counted} in the report"

@@ -140,7 +140,7 @@ GOOD = {"self_rgb": [0.1, 0.2, 0.3], "skybox_rgb": [0.4, 0.5, 0.6],
      "preset 1: key 'grid_rgb2' is missing (each preset needs self_rgb, skybox_rgb"),
     ([GOOD, 7], "preset 1: a preset must be a mapping with keys self_rgb"),
     (GOOD, "holds a dict, not a list of presets"),
-    ([], "holds an empty list, not a list of presets"),
+    ([], "holds an empty list (no presets), not a list of presets"),
 ])
 def test_a_bad_colour_file_names_the_file_the_preset_and_the_key(tmp_path, capsys,
                                                                  content, named):

@@ -74,10 +74,10 @@ def test_a_bad_sweep_file_is_one_clear_error(tmp_path, text, message):
     (BASE + "resources:\n  cpus: .nan\n", "resources.cpus must be a number > 0, got NaN"),
     (BASE + "1: 2\n", "unknown sweep key '1'; accepted: name, preset"),
     ("", "a sweep file is a mapping of name, preset, tasks, agents, seeds, grid, settings, "
-         "agent_settings, resources, budget, max_retries; got an empty file"),
+         "agent_settings, resources, budget, max_retries, imports; got an empty file"),
     ("- tasks: [cartpole-balance]\n", "a sweep file is a mapping of name, preset, tasks, "
                                        "agents, seeds, grid, settings, agent_settings, "
-                                       "resources, budget, max_retries; got a list"),
+                                       "resources, budget, max_retries, imports; got a list"),
 ], ids=["cpus-abc", "resources-list", "retries-many", "retries-negative", "retries-float",
         "grid-list", "settings-list", "steps-abc", "budget-list", "cpus-nan", "key-number",
         "empty-file", "yaml-list"])
