@@ -127,6 +127,15 @@ def write_metadata(run_dir: Path, cfg: Config, device: torch.device,
             raise AldaError(f"cannot write {run_dir / name}: {why}") from None
 
 
+def read_metadata(run_dir: Path) -> dict[str, Any]:
+    """The run's meta.json ({} when it is missing or unreadable)."""
+    try:
+        meta = json.loads((run_dir / "meta.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
 def check_disk(run_dir: Path, replay_bytes: int, model_bytes: int, keep_checkpoints: int,
                save_buffer: bool, interval_bytes: int = 0) -> None:
     """Refuse to start a run whose checkpoints would not fit on the disk. The replay is

@@ -1,4 +1,5 @@
-"""Process-wide settings that make training faster without changing any result.
+"""Process-wide settings: the allocator tuning that makes training faster without
+changing any result, and `configure_process`, a run's threads, determinism flags and seed.
 
 glibc's malloc serves every block above its mmap threshold (at most 32 MB) with a fresh
 `mmap` and gives it back to the kernel on free, and trims the heap's free top above a
@@ -19,8 +20,14 @@ import ctypes
 import os
 import platform
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from alda.errors import AldaError
+
+if TYPE_CHECKING:
+    import torch
+
+    from alda.config import TrainConfig
 
 # mallopt(3) parameters (malloc.h).
 M_TRIM_THRESHOLD = -1
@@ -72,3 +79,43 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def thread_policy(threads: int) -> str:
+    """Why the run uses the number of torch threads it does, for the log and meta.json."""
+    wait = os.environ.get("OMP_WAIT_POLICY", "unset")
+    if threads:
+        how = f"train.threads={threads}"
+    else:
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cpus = os.cpu_count() or 1
+        how = (f"train.threads=0: torch's default, one per core of the {cpus} CPUs this "
+               "process may run on; give each of several runs on one machine its own core "
+               "and train.threads=1")
+    return f"{how}; OMP_WAIT_POLICY={wait}"
+
+
+def configure_process(train: TrainConfig, device: torch.device) -> str:
+    """Set what a run fixes for its whole process from the train config: torch's thread
+    count (`train.threads`, 0: torch's default), the deterministic kernels and flags
+    (`train.deterministic`) and torch's global seed (`train.seed`). Returns why the run
+    uses its number of threads (`thread_policy`), for the log and meta.json."""
+    import torch
+
+    if train.threads:
+        torch.set_num_threads(train.threads)
+    why = thread_policy(train.threads)
+    if train.deterministic:
+        if device.type == "cuda":
+            # cuBLAS is deterministic only with a fixed workspace (CUDA docs,
+            # "Reproducibility"); set before the first cuBLAS call of the process.
+            os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+            torch.backends.cudnn.benchmark = False
+        torch.use_deterministic_algorithms(True)
+        # oneDNN (CPU convolutions) may use atomics unless told otherwise (its
+        # "deterministic" attribute), which the flag above does not set on the CPU.
+        torch.backends.mkldnn.deterministic = True
+    torch.manual_seed(train.seed)
+    return why

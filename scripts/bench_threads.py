@@ -2,7 +2,8 @@
 "Threads under load"): ALDA updates per second at the CPU learning preset's batch (64)
 in each scenario, every process timed over the same window, side by side.
 
-  MUJOCO_GL=egl .venv/bin/python scripts/bench_threads.py --seconds 40 --out docs/results/threads.json
+  MUJOCO_GL=egl .venv/bin/python scripts/bench_threads.py --seconds 40 \
+      --out docs/results/threads_bench.json
 
 Scenarios: one run alone (torch's default threads, then 1 thread); two runs at once (the
 default, then 1 thread each, then 1 thread each pinned to its own core); a run beside a
