@@ -5,10 +5,11 @@ in each scenario, every process timed over the same window, side by side.
   MUJOCO_GL=egl .venv/bin/python scripts/bench_threads.py --seconds 40 \
       --out docs/results/threads_bench.json
 
-Scenarios: one run alone (torch's default threads, then 1 thread); two runs at once (the
-default, then 1 thread each, then 1 thread each pinned to its own core); a run beside a
-busy process (a niced pure-Python loop on one core) with the default, with 1 thread, and
-with the default under OMP_WAIT_POLICY=PASSIVE. Run it on an otherwise idle machine.
+Scenarios, each with libgomp's default wait policy (idle OpenMP threads spin for a while
+before they sleep: OMP_WAIT_POLICY empty, which alda keeps) and with the one alda sets,
+OMP_WAIT_POLICY=PASSIVE: one run alone with torch's default threads; two runs at once;
+a run beside a busy process (a niced pure-Python loop); and each with 1 thread per run.
+Run it on an otherwise idle machine.
 """
 
 from __future__ import annotations
@@ -78,18 +79,17 @@ def main() -> None:
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
     p.add_argument("--out", help="JSON file for the results")
     args = p.parse_args()
-    passive = {"OMP_WAIT_POLICY": "PASSIVE"}
+    spin, passive = {"OMP_WAIT_POLICY": ""}, {"OMP_WAIT_POLICY": "PASSIVE"}
     plan = {
-        "one run alone, default threads": ([{}], False),
-        "one run alone, 1 thread": ([{"threads": 1}], False),
-        "two runs at once, default threads": ([{}, {}], False),
-        "two runs at once, 1 thread each": ([{"threads": 1}, {"threads": 1}], False),
-        "two runs at once, 1 thread each, pinned": (
-            [{"threads": 1, "core": 0}, {"threads": 1, "core": 1}], False),
-        "one run beside a busy process, default threads": ([{}], True),
-        "one run beside a busy process, 1 thread": ([{"threads": 1}], True),
-        "one run beside a busy process, default threads, OMP_WAIT_POLICY=PASSIVE": (
-            [{"env": passive}], True),
+        "one run alone, default threads, spinning": ([{"env": spin}], False),
+        "one run alone, default threads, PASSIVE": ([{"env": passive}], False),
+        "one run alone, 1 thread": ([{"threads": 1, "env": passive}], False),
+        "two runs at once, default threads, spinning": ([{"env": spin}] * 2, False),
+        "two runs at once, default threads, PASSIVE": ([{"env": passive}] * 2, False),
+        "two runs at once, 1 thread each": ([{"threads": 1, "env": passive}] * 2, False),
+        "one run beside a busy process, default threads, spinning": ([{"env": spin}], True),
+        "one run beside a busy process, default threads, PASSIVE": ([{"env": passive}], True),
+        "one run beside a busy process, 1 thread": ([{"threads": 1, "env": passive}], True),
     }
     results = {"cpu_count": os.cpu_count(), "seconds": args.seconds,
                "precision": args.precision, "batch": 64, "scenarios": {}}
