@@ -12,20 +12,11 @@ import time
 from pathlib import Path
 
 import pytest
+from test_train import TINY, tiny  # the tiny run settings the training tests share
 
 from alda.cli import main
 from alda.errors import AldaError
-from alda.train import Trainer, make_config
-
-TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
-        "train.seed_steps=20", "train.seed_updates=4", "train.batch_size=8",
-        "train.eval_episodes=1", "train.eval_suites=[train]", "train.log_every=20",
-        "agent.hidden_dim=32", "agent.embedding_size=32", "train.threads=1",
-        "train.analysis_frames=0"]
-
-
-def tiny(*extra: str):
-    return make_config("cpu", TINY + list(extra))
+from alda.train import Trainer
 
 
 def _cli(args: list[str]) -> subprocess.Popen:
