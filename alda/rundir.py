@@ -229,15 +229,10 @@ def record_resume(run_dir: Path, cfg: Config, step: int) -> dict[str, tuple[Any,
     old = run_dir / "config.yaml"
     old.rename(run_dir / f"config.before-resume-{stamp}.yaml")
     old.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
-    meta_path = run_dir / "meta.json"
-    try:
-        meta = json.loads(meta_path.read_text())
-        meta = meta if isinstance(meta, dict) else {}
-    except (OSError, ValueError):
-        meta = {}
+    meta = read_metadata(run_dir)
     meta.setdefault("resumes", []).append({
         "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "step": step,
         "command": " ".join(sys.argv),
         "changed": {k: {"before": a, "after": b} for k, (a, b) in changes.items()}})
-    meta_path.write_text(json.dumps(meta, indent=2))
+    (run_dir / "meta.json").write_text(json.dumps(meta, indent=2))
     return changes

@@ -46,6 +46,7 @@ import yaml
 from alda.agents import import_agent_modules
 from alda.errors import AldaError
 from alda.lease import Lease
+from alda.rundir import flatten, resume_overridable
 
 SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings",
               "agent_settings", "resources", "budget", "max_retries", "imports")
@@ -338,22 +339,11 @@ def _canonical(value: Any) -> Any:
     return str(value)
 
 
-def _flat(config: dict[str, Any]) -> dict[str, Any]:
-    """A config as written to config.yaml, one level down: {"train.seed": 1, ...}."""
-    out = {}
-    for key, value in config.items():
-        if isinstance(value, dict) and key in ("env", "train", "agent"):
-            out.update({f"{key}.{k}": v for k, v in value.items()})
-        else:
-            out[str(key)] = value
-    return out
-
-
 def _same_config(a: RunSpec, b: RunSpec, pa: dict[str, tuple[int, Any]],
                  pb: dict[str, tuple[int, Any]], labels: dict[str, str]) -> AldaError:
     """The error for two grid points whose validated configs are equal; `pa` and `pb` map
     each axis to the (position, value) each point took from its list."""
-    flat = _flat(a.config)
+    flat = flatten(a.config)
     parts = []
     for key in (k for k in pa if pa[k][0] != pb[k][0]):
         (_, va), (_, vb) = pa[key], pb[key]
@@ -424,9 +414,7 @@ def config_differences(recorded: dict[str, Any], expected: dict[str, Any]
     change (alda.rundir.resume_overridable, what `alda train --resume` accepts:
     RESUME_OVERRIDABLE such as train.steps, train.threads and train.device, and the agent's
     learning rates). A key one side lacks has the value ABSENT there."""
-    from alda.rundir import resume_overridable
-
-    have, want = _flat(recorded), _flat(expected)
+    have, want = flatten(recorded), flatten(expected)
     out = []
     for key in [*want, *(k for k in have if k not in want)]:
         if resume_overridable(key):
