@@ -366,7 +366,7 @@ class Trainer:
                            {"agent": agent_origin(type(self.agent)),
                             "allocator": allocator_state(),  # speed only: same results
                             "precision": self.precision, "precision_reason": why,
-                            "threads": torch.get_num_threads(),
+                            # meta.json's "cores" holds the thread count
                             "threads_reason": self.threads_why, "pretrain_updates": pretrain})
         self.log = TrainLog(self.run_dir, t.steps, self.state.step, self.quiet)
         if resume:
