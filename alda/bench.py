@@ -19,11 +19,41 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from alda.agents import agent_class, make
+from alda.agents.sac_alda import SACALDA, Latents
+from alda.config import SpeedConfig, build_dataclass
 from alda.networks import conv_layers, run_in_channels_last
-from alda.replay import ReplayBuffer
+from alda.replay import Batch, ReplayBuffer
 from alda.runtime import cpu_model
 
 OBS = (9, 64, 64)
+
+
+class SeparatePassesALDA(SACALDA):
+    """The benchmark's reference: SAC+ALDA computed as the authors' release does, each use
+    encoding its whole stack again (obs and next obs for the critic, the newest frame for
+    the ALDA loss, obs once more for the actor) where `SACALDA` encodes the batch's
+    unique frames once. The same numbers (tests/test_bench.py), more work."""
+
+    def encode(self, batch: Batch) -> Latents:
+        with torch.no_grad():
+            z_obs = self.encode_stack(batch.obs)
+            z_next = self.encode_stack(batch.next_obs)
+        return Latents(batch, z_obs, z_next, self.fast.encode(self.encoder, batch.obs[:, -3:]))
+
+    def embed(self, encoded: Latents, role: str) -> torch.Tensor:
+        if role == "actor":  # the release encodes the stack again for the actor
+            with torch.no_grad():
+                return self.embed_latents(self.encode_stack(encoded.batch.obs))
+        return super().embed(encoded, role)
+
+
+def build_variant(agent_name: str, variant: dict[str, Any], action_dim: int) -> Any:
+    """The agent a bench variant times: `{"agent": settings, "speed": the speed section,
+    "separate_passes": the reference computation (alda only)}`."""
+    cls = SeparatePassesALDA if variant.get("separate_passes") else agent_class(agent_name)
+    cfg = build_dataclass(cls.config_class, dict(variant.get("agent", {})), prefix="agent")
+    speed = build_dataclass(SpeedConfig, dict(variant.get("speed", {})), prefix="speed")
+    return cls(OBS, action_dim, cfg).use_speed(speed)
 
 
 def _filled_replay(action_dim: int, n: int = 2000, seed: int = 0) -> ReplayBuffer:
@@ -61,7 +91,7 @@ def sequence_shape(agent_name: str) -> tuple[int, int] | None:
 
 def bf16_timed(bf16: str, device: torch.device) -> tuple[bool, str]:
     """Whether to time bf16 (`--bf16 auto|on|off`; auto: only where the hardware computes
-    it natively, as agent.precision=auto decides), and why."""
+    it natively, as speed.precision=auto decides), and why."""
     from alda.fastpath import resolve_precision
 
     if bf16 in ("on", "off"):
@@ -71,19 +101,24 @@ def bf16_timed(bf16: str, device: torch.device) -> tuple[bool, str]:
 
 
 def variants_for(agent_name: str, bf16: bool = True) -> dict[str, dict[str, Any]]:
-    """The speed settings an agent's config offers: fp32 always; bf16 where it has
-    `precision` (and `bf16`); the straightforward separate passes where it has
-    `reuse_encoder_pass`."""
-    fields = {f.name for f in dataclasses.fields(agent_class(agent_name).config_class)}
+    """The variants timed for an agent: fp32 always; bf16 where it has conv stacks on the
+    fast path (and `bf16`); for alda, the straightforward separate passes."""
+    cls = agent_class(agent_name)
+    fields = {f.name for f in dataclasses.fields(cls.config_class)}
     # An agent that updates in bursts (RePo: train_steps every train_every steps) is timed
     # per single update.
     burst = {"train_every": 1, "train_steps": 1} if "train_every" in fields else {}
-    out: dict[str, dict[str, Any]] = {"fp32": burst}
-    if "precision" in fields and bf16:
-        out["bf16"] = {"precision": "bf16"}
-    if "reuse_encoder_pass" in fields:
-        out["fp32_straightforward"] = {"reuse_encoder_pass": False}
+    out: dict[str, dict[str, Any]] = {"fp32": {"agent": burst}}
+    if cls.conv_stacks and bf16:
+        out["bf16"] = {"agent": burst, "speed": {"precision": "bf16"}}
+    if agent_name == "alda":
+        out["fp32_straightforward"] = {"agent": burst, "separate_passes": True}
     return out
+
+
+def with_speed(variant: dict[str, Any], **speed: Any) -> dict[str, Any]:
+    """`variant` with speed settings added."""
+    return {**variant, "speed": {**variant.get("speed", {}), **speed}}
 
 
 def _sync(device: torch.device) -> None:
@@ -98,14 +133,15 @@ def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.
     A torch.compile'd variant's FLOPs are counted on an eager twin: counting inside the
     compiled graphs (the counter hooks every module) left them recompiled slower than
     before, and the arithmetic is the same."""
-    eager_cfg = {**cfg, "compile": "off"} if "compile" in cfg else cfg
+    eager_cfg = with_speed(cfg, compile="off")
     torch.manual_seed(0)
-    counted = make(agent_name, OBS, action_dim, eager_cfg).to(device)
+    counted = build_variant(agent_name, eager_cfg, action_dim).to(device)
     with FlopCounterMode(display=False) as counter:
         counted.update(OneBatch(batches[0]), 0)
         counted.update(OneBatch(batches[1]), 1)
     torch.manual_seed(0)
-    agent = counted if eager_cfg == cfg else make(agent_name, OBS, action_dim, cfg).to(device)
+    compiled = cfg.get("speed", {}).get("compile", "off") != "off"
+    agent = build_variant(agent_name, cfg, action_dim).to(device) if compiled else counted
     for s in range(2):  # warm-up (allocator, oneDNN kernels, compilation)
         agent.update(OneBatch(batches[s]), s)
     return agent, counter.get_total_flops() / 2 / 1e9
@@ -253,12 +289,12 @@ def tune_layers(precision: str = "fp32", batch_size: int = 128, action_dim: int 
     """Time each encoder/decoder convolution as one update uses it, in NCHW and in
     channels-last (input converted in, output back), interleaved, median of `repeats`.
     Recommends the layers at least `min_gain` faster in channels-last: the value for
-    `agent.channels_last_layers` on this machine and precision. `buf`: a filled replay
+    `speed.channels_last_layers` on this machine and precision. `buf`: a filled replay
     to sample the recorded update's batch from (one is made when not given)."""
     device = device or torch.device("cpu")
     buf = buf or _filled_replay(action_dim, n=max(300, batch_size + 50))
     torch.manual_seed(0)
-    agent = make("alda", OBS, action_dim, {"precision": precision}).to(device)
+    agent = make("alda", OBS, action_dim, speed={"precision": precision}).to(device)
     # The recorded update only gives the calls' shapes; the timing below warms up itself.
     calls = record_conv_calls(agent, buf.sample(batch_size))
     layers: dict[str, Any] = {}
@@ -278,7 +314,7 @@ def tune_layers(precision: str = "fp32", batch_size: int = 128, action_dim: int 
     chosen = [n for n, v in layers.items() if v["channels_last"] < (1 - min_gain) * v["nchw"]]
     return {"precision": precision, "batch_size": batch_size, "layers": layers,
             "channels_last_layers": chosen,
-            "override": "agent.channels_last_layers=[" + ",".join(chosen) + "]"}
+            "override": "speed.channels_last_layers=[" + ",".join(chosen) + "]"}
 
 
 def format_tuning(r: dict[str, Any]) -> str:
@@ -308,8 +344,8 @@ def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 2048) -> fl
 
 
 def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
-              agent_name: str = "alda", agent_config: dict[str, Any] | None = None
-              ) -> dict[str, Any]:
+              agent_name: str = "alda", agent_config: dict[str, Any] | None = None,
+              speed_config: dict[str, Any] | None = None) -> dict[str, Any]:
     """Data collection (sampled actions) on train and evaluation (mean action) per suite:
     agent steps/s including the agent's forward pass; episodes/s from the episode length."""
     from alda.envs import make_env
@@ -318,7 +354,7 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
     for suite in suites:
         env = make_env(task, suite, seed=0)
         agent = make(agent_name, env.observation_space.shape, env.action_space.shape[0],
-                     dict(agent_config or {})).to(device)
+                     dict(agent_config or {}), speed_config).to(device)
         agent.train(False)
         obs, _ = env.reset(seed=0)
         for mode in (["collect", "eval"] if suite == "train" else ["eval"]):
@@ -334,10 +370,30 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
     return out
 
 
+def tuned_variants(variants: dict[str, dict[str, Any]], bf16: bool, batch_size: int,
+                   action_dim: int, repeats: int, device: torch.device, buf: ReplayBuffer
+                   ) -> dict[str, Any]:
+    """`tune_layers` in fp32 (and bf16): its results by precision, and a variant with the
+    recommended channels-last layers added to `variants` for each that has any."""
+    out = {}
+    for precision in ("fp32", "bf16") if bf16 else ("fp32",):
+        r = out[precision] = tune_layers(precision, batch_size, action_dim, repeats, device,
+                                         buf=buf)
+        if r["channels_last_layers"]:
+            variants[f"{precision}_tuned_layers"] = with_speed(
+                variants["fp32"], precision=precision,
+                channels_last_layers=r["channels_last_layers"])
+    return out
+
+
 def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: bool = False,
         env_steps: int = 200, task: str = "walker-walk", compile_mode: str = "off",
         tune: bool = False, agent_name: str = "alda",
-        agent_config: dict[str, Any] | None = None, bf16: str = "auto") -> dict[str, Any]:
+        agent_config: dict[str, Any] | None = None, bf16: str = "auto",
+        only: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """`alda bench`'s measurements. `only`: time just these variants (e.g. fp32, bf16,
+    bf16_compile_default), without the release-like and default-allocator baselines,
+    and skip the environment timing (scripts/bench_agents.py's table)."""
     from alda.errors import AldaError
     from alda.runtime import allocator_state, tune_allocator
 
@@ -354,28 +410,23 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {},
                                "page_faults_per_update": {}}
     # Every variant starts from the agent's own settings given on the command line.
-    variants = {k: {**(agent_config or {}), **v}
+    variants = {k: {**v, "agent": {**(agent_config or {}), **v.get("agent", {})}}
                 for k, v in variants_for(agent_name, time_bf16).items()}
     results["bf16"] = {"timed": time_bf16, "why": bf16_why}
     if tune:  # per-layer memory format, measured here, then timed with the others
-        results["layer_tuning"] = {}
-        for precision in ("fp32", "bf16") if time_bf16 else ("fp32",):
-            r = tune_layers(precision, batch_size, action_dim, 3 if quick else 5, device,
-                            buf=buf)
-            results["layer_tuning"][precision] = r
-            if r["channels_last_layers"]:
-                variants[f"{precision}_tuned_layers"] = {
-                    "precision": precision, "channels_last_layers": r["channels_last_layers"]}
+        results["layer_tuning"] = tuned_variants(variants, time_bf16, batch_size, action_dim,
+                                                 3 if quick else 5, device, buf)
     if compile_mode != "off":  # compilation takes minutes on a small CPU: opt-in
-        variants[f"fp32_compile_{compile_mode}"] = {**variants["fp32"], "compile": compile_mode}
-        if "bf16" in variants:
-            variants[f"bf16_compile_{compile_mode}"] = {**variants["bf16"],
-                                                        "compile": compile_mode}
+        for name in [n for n in ("fp32", "bf16") if n in variants]:
+            variants[f"{name}_compile_{compile_mode}"] = with_speed(variants[name],
+                                                                   compile=compile_mode)
     # The authors' release: separate passes, and the allocator's default settings; and
     # the fast path with those settings, to tell the two gains apart.
     default: dict[str, dict[str, Any]] = {"fp32_default_allocator": variants["fp32"]}
     if "fp32_straightforward" in variants:
         default = {"release_like": variants["fp32_straightforward"], **default}
+    if only is not None:
+        variants, default = {k: v for k, v in variants.items() if k in only}, {}
     for name, (ms, gflop, faults) in time_updates(variants, batch_size, action_dim, repeats,
                                                   device, buf, default_allocator=default,
                                                   agent_name=agent_name).items():
@@ -402,8 +453,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     results["replay_bytes_per_transition"] = ReplayBuffer(
         1000, (3, 64, 64), action_dim, 3).bytes_per_transition()
     suites = ["train", "color_hard", "distracting_cs"]
-    results["env"] = env_speed(task, suites, 50 if quick else env_steps, device, agent_name,
-                               agent_config)
+    results["env"] = {} if only is not None else env_speed(
+        task, suites, 50 if quick else env_steps, device, agent_name, agent_config)
     results["config"] = {"agent": agent_name, "batch_size": batch_size,
                          "sequences": sequence_shape(agent_name),
                          "action_dim": action_dim, "repeats": repeats, "task": task}
@@ -458,6 +509,10 @@ def agent_overrides(agent_name: str, items: list[str]) -> dict[str, Any]:
     keys = [f.name for f in dataclasses.fields(agent_class(agent_name).config_class)]
     out: dict[str, Any] = {}
     for key, value in parse_overrides(items, keys):
+        if key.startswith("speed."):
+            raise AldaError(f"alda bench times the speed variants itself (fp32, bf16 with "
+                            f"--bf16, torch.compile with --compile, channels-last layers "
+                            f"with --tune-layers): drop {key}")
         if not key.startswith("agent."):
             raise AldaError(f"alda bench takes agent settings only (agent.KEY=VALUE), got {key}")
         out[key.split(".", 1)[1]] = value

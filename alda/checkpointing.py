@@ -165,7 +165,7 @@ class RunCheckpoints:
         started = read_metadata(self.trainer.run_dir).get("precision", precision)
         if started != precision:
             print(f"alda: warning: this run started in {started} and continues in "
-                  f"{precision} on this machine ({why}); resume with agent.precision="
+                  f"{precision} on this machine ({why}); resume with speed.precision="
                   f"{started} to keep it", flush=True)
 
     def resume(self) -> None:

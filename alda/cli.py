@@ -23,11 +23,11 @@ def _train(args: argparse.Namespace) -> int:
 
     if args.help_config:
         from alda.agents import agent_class
-        from alda.config import EnvConfig, TrainConfig, describe
+        from alda.config import EnvConfig, SpeedConfig, TrainConfig, describe
 
         name = args.agent or (make_config(args.config).agent_name if args.config else "alda")
         lines = ["agent_name = " + repr(name), *describe(EnvConfig, "env"),
-                 *describe(TrainConfig, "train"),
+                 *describe(TrainConfig, "train"), *describe(SpeedConfig, "speed"),
                  *describe(agent_class(name).config_class, "agent")]
         print("\n".join(lines))
         return 0
@@ -345,7 +345,7 @@ def _add_bench_parser(sub: argparse._SubParsersAction) -> None:
                    "minutes), on, or off")
     p.add_argument("--tune-layers", action="store_true",
                    help="first time each conv layer in NCHW and channels-last (fp32, bf16), "
-                   "print the agent.channels_last_layers value that suits this machine, "
+                   "print the speed.channels_last_layers value that suits this machine, "
                    "and time the update with it too")
     p.set_defaults(func=_bench)
 

@@ -88,12 +88,56 @@ class TrainConfig:
 
 
 @dataclass
+class SpeedConfig:
+    """How an agent's convolutional stacks are computed, the same mathematics either way
+    (each tested against fp32 eager; what each buys where: docs/benchmarks.md). The
+    harness applies them to every agent (`Agent.use_speed`): they are not the method's."""
+
+    precision: Literal["fp32", "bf16", "auto"] = option(
+        "fp32", "conv stacks' precision (bf16: bfloat16 autocast; auto: bf16 where the CPU "
+        "or GPU computes it natively, else fp32)")
+    compile: Literal["off", "default", "reduce-overhead"] = option(
+        "off", "torch.compile of the conv stacks in updates (reduce-overhead: CUDA graphs)")
+    channels_last_layers: list[str] = option([], "conv layers run in NHWC inside the NCHW "
+                                             "stacks (alda bench --tune-layers says which)")
+
+
+# Where the speed switches lived before they had their own section: runs, checkpoints and
+# sweep files that set them under `agent` still load (`Config.upgrade` moves them).
+SPEED_KEYS = tuple(f.name for f in dataclasses.fields(SpeedConfig))
+
+
+@dataclass
 class Config:
     agent_name: str = option("alda", "registered agent (alda.agents.AGENTS)")
     note: str = option("", "one line shown with the run's summary")
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
     agent: dict[str, Any] = field(default_factory=dict)  # validated by the agent's config class
+
+    @staticmethod
+    def upgrade(values: dict[str, Any]) -> dict[str, Any]:
+        """A config of the layout before `speed` was a section: its `agent.precision`,
+        `agent.compile` and `agent.channels_last_layers` become `speed.*` (a value set in
+        both places must agree)."""
+        agent = values.get("agent")
+        if not isinstance(agent, dict) or not any(k in agent for k in SPEED_KEYS):
+            return values
+        speed = values.get("speed") or {}
+        if not isinstance(speed, dict):
+            return values  # build_dataclass names the type error
+        agent, speed = dict(agent), dict(speed)
+        for key in SPEED_KEYS:
+            if key not in agent:
+                continue
+            value = agent.pop(key)
+            if key in speed and speed[key] != value:
+                raise AldaError(f"agent.{key}={value!r} and speed.{key}={speed[key]!r} "
+                                f"disagree; the setting is speed.{key} (agent.{key} is its "
+                                "old place)")
+            speed[key] = value
+        return {**values, "agent": agent, "speed": speed}
 
 
 def describe(cls: type, prefix: str) -> list[str]:
@@ -177,6 +221,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
 def build_dataclass(cls: type, values: dict[str, Any], prefix: str = "") -> Any:
     """Instantiate dataclass `cls` from `values`, checking keys and types; runs the
     class's `validate()` if it has one."""
+    if hasattr(cls, "upgrade"):  # an older layout of the same settings
+        values = cls.upgrade(values)
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
@@ -188,9 +234,9 @@ def build_dataclass(cls: type, values: dict[str, Any], prefix: str = "") -> Any:
         if key in removed and key not in names:
             if value == removed[key]:
                 continue
-            raise AldaError(f"{full}={value!r} is no longer supported (the setting was "
-                            f"removed); this config can only be used with {full}="
-                            f"{removed[key]!r}")
+            why = getattr(cls, "removed_reasons", {}).get(key, "the setting was removed")
+            raise AldaError(f"{full}={value!r} is no longer supported ({why}); this config "
+                            f"can only be used with {full}={removed[key]!r}")
         if key not in names:
             close = difflib.get_close_matches(key, names, n=1)
             hint = f" (did you mean {prefix + '.' if prefix else ''}{close[0]}?)" if close else ""
@@ -302,11 +348,12 @@ def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
 
 def _resolve_key(key: str, agent_keys: list[str]) -> str:
     """Allow a bare leaf name (`steps=1000`) when exactly one section has it."""
-    top_level = {f.name for f in dataclasses.fields(Config)} - {"env", "train", "agent"}
+    sections = (("env", EnvConfig), ("train", TrainConfig), ("speed", SpeedConfig))
+    top_level = {f.name for f in dataclasses.fields(Config)} - {"env", "train", "speed",
+                                                                 "agent"}
     if "." in key or key in top_level:  # agent_name, note
         return key
-    owners = [s for s, cls in (("env", EnvConfig), ("train", TrainConfig))
-              if key in {f.name for f in dataclasses.fields(cls)}]
+    owners = [s for s, cls in sections if key in {f.name for f in dataclasses.fields(cls)}]
     if key in agent_keys:
         owners.append("agent")
     if len(owners) == 1:
@@ -314,8 +361,7 @@ def _resolve_key(key: str, agent_keys: list[str]) -> str:
     if len(owners) > 1:
         raise AldaError(f"override {key!r} is ambiguous; write one of "
                         f"{', '.join(o + '.' + key for o in owners)}")
-    every = ([f"env.{f.name}" for f in dataclasses.fields(EnvConfig)]
-             + [f"train.{f.name}" for f in dataclasses.fields(TrainConfig)]
+    every = ([f"{s}.{f.name}" for s, cls in sections for f in dataclasses.fields(cls)]
              + [f"agent.{k}" for k in agent_keys])
     close = difflib.get_close_matches(key, [e.split(".")[1] for e in every], n=1)
     hint = f" (did you mean {close[0]}?)" if close else ""

@@ -182,7 +182,7 @@ class Evaluator:
                                             mp_context=multiprocessing.get_context("spawn"))
         weights = {k: v.detach().cpu() for k, v in agent.state_dict().items()}
         spec = (type(agent).name, type(agent).__module__, agent.obs_shape, agent.action_dim,
-                dataclasses.asdict(agent.config), weights)
+                dataclasses.asdict(agent.config), dataclasses.asdict(agent.speed), weights)
         env_cfg = dataclasses.asdict(self.env_cfg)
         chunks = episode_chunks(episodes, self.workers)
         futures = {suite: [self.pool.submit(
@@ -220,9 +220,9 @@ def _worker_episodes(spec: tuple, env_cfg: dict[str, Any], suite: str, episodes:
     from alda.agents import ensure_registered, make
 
     torch.set_num_threads(1)
-    name, module, obs_shape, action_dim, agent_cfg, weights = spec
+    name, module, obs_shape, action_dim, agent_cfg, speed, weights = spec
     ensure_registered(name, module)
-    agent = make(name, obs_shape, action_dim, agent_cfg)
+    agent = make(name, obs_shape, action_dim, agent_cfg, speed)
     agent.load_state_dict(weights)
     cfg = EnvConfig(**env_cfg)
     key = f"{suite}:{sorted(env_cfg.items())}"

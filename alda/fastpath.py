@@ -1,8 +1,10 @@
-"""The speed switches of an agent's convolutional stacks, in one place so that agent files
-read like the method: bfloat16 autocast and torch.compile (per-layer channels-last lives
-with the layers, `alda.networks.run_in_channels_last`). Each computes the same
-mathematics as fp32 eager (tested); what each buys on which machine is in
-docs/benchmarks.md. A whole-network channels-last switch was dropped: it was slower on
+"""The speed switches of an agent's convolutional stacks (the `speed` section of a run's
+config, `alda.config.SpeedConfig`), in one place so that agent files read like the
+method: bfloat16 autocast and torch.compile (per-layer channels-last lives with the
+layers, `alda.networks.run_in_channels_last`). Every agent runs its conv stacks through
+`agent.fast` (`Agent.use_speed` sets it), so each switch applies to every agent. Each
+computes the same mathematics as fp32 eager (tested per agent); what each buys on which
+machine is in docs/benchmarks.md. A whole-network channels-last switch was dropped: it was slower on
 CPU (PyTorch's GroupNorm on NHWC) and never measured faster anywhere.
 
 `precision="auto"` takes bf16 only where the hardware computes it natively (CUDA, or a
@@ -47,7 +49,7 @@ def resolve_precision(setting: str, device: torch.device | str) -> tuple[str, st
     """(fp32 or bf16, why) for a precision setting on `device`."""
     device = torch.device(device)
     if setting != "auto":
-        return setting, f"agent.precision={setting} as set"
+        return setting, f"speed.precision={setting} as set"
     if device.type == "cuda":
         return "bf16", "auto: CUDA computes bfloat16 natively"
     flags = cpu_bf16_flags()
@@ -89,16 +91,21 @@ class FastPath:
             self._compiled[id(module)] = torch.compile(module, mode=self.mode, dynamic=False)
         return self._compiled[id(module)]
 
+    def run(self, module: nn.Module, x: torch.Tensor, compiled: bool = True) -> torch.Tensor:
+        """module(x) in the configured precision (its compiled view when compilation is on
+        and `compiled`), returned as float32. Updates run compiled; acting, on one
+        observation at a time, runs eager (a compiled view is specialised to one shape)."""
+        net = self.compiled(module) if compiled else module
+        with self.autocast(x.device):
+            return net(x).float()
+
     def encode(self, encoder: nn.Module, frames: torch.Tensor, compiled: bool = True
                ) -> torch.Tensor:
-        """encoder(frames / 255) in the configured precision, returned as float32."""
-        net = self.compiled(encoder) if compiled else encoder
+        """encoder(frames / 255) of uint8 frames in the configured precision, as float32."""
         # In bf16 the pixels go straight to bfloat16 (k/255 rounds the same as via fp32).
         dtype = torch.bfloat16 if self.precision(frames.device) == "bf16" else torch.float32
-        with self.autocast(frames.device):
-            return net(self.images(frames, dtype)).float()
+        return self.run(encoder, self.images(frames, dtype), compiled)
 
     def decode(self, decoder: nn.Module, z: torch.Tensor) -> torch.Tensor:
         """decoder(z) logits in the configured precision (compiled when on), as float32."""
-        with self.autocast(z.device):
-            return self.compiled(decoder)(z).float()
+        return self.run(decoder, z)

@@ -33,8 +33,9 @@ RESUME_OVERRIDABLE = ("train.steps", "train.eval_every", "train.shifted_eval_eve
                       "train.eval_workers", "train.eval_video", "train.checkpoint_every",
                       "train.keep_checkpoints", "train.log_every", "train.device",
                       "train.threads", "train.time_limit_min",
-                      # the precision "auto" chose where the run started, on another machine
-                      "agent.precision")
+                      # the precision "auto" chose where the run started, on another
+                      # machine, and compilation (speed only, the same mathematics)
+                      "speed.precision", "speed.compile")
 
 
 def versions() -> dict[str, str]:
@@ -186,7 +187,7 @@ def config_from_run(run_dir: Path, overrides: list[str] | None = None,
     (e.g. `train.steps=20000` to extend a finished run). Nothing is written here: the
     Trainer checks the result against the checkpoint and then records it
     (`record_resume`). `validate(cfg)` checks the changed config."""
-    data = read_run_config(run_dir)
+    data = Config.upgrade(read_run_config(run_dir))  # an older layout: speed under agent
     if overrides:
         for key, value in parse_overrides(overrides, []):
             if not resume_overridable(key):

@@ -81,12 +81,12 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def run_precision(cfg: Config, device: torch.device) -> tuple[str, str]:
-    """(fp32 or bf16, why) of the run's representation: the agent's `precision` setting
-    resolved on `device` (alda/fastpath.py), fp32 for agents that have no such switch."""
-    if "precision" not in cfg.agent:
-        return "fp32", f"{cfg.agent_name} has no precision switch"
-    return resolve_precision(cfg.agent["precision"], device)
+def run_precision(cfg: Config, agent: Agent, device: torch.device) -> tuple[str, str]:
+    """(fp32 or bf16, why) of the run's conv stacks: `speed.precision` resolved on
+    `device` (alda/fastpath.py), fp32 for an agent that runs none through the fast path."""
+    if not agent.conv_stacks:
+        return "fp32", f"{cfg.agent_name} runs no conv stack through the fast path"
+    return resolve_precision(cfg.speed.precision, device)
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -339,10 +339,10 @@ class Trainer:
         self.env = make_suite_env(cfg.env, cfg.env.train_suite, t.seed)
         obs_shape = self.env.observation_space.shape
         self.action_dim = int(self.env.action_space.shape[0])
-        self.agent = make(cfg.agent_name, obs_shape, self.action_dim, cfg.agent)
+        self.agent = make(cfg.agent_name, obs_shape, self.action_dim, cfg.agent, cfg.speed)
         self.agent.check_episode_length(self.env.max_agent_steps)
         self.agent.to(self.device)
-        self.precision, why = run_precision(cfg, self.device)
+        self.precision, why = run_precision(cfg, self.agent, self.device)
         pretrain = self.agent.pretrain_length(
             t.seed_updates if t.seed_updates is not None else t.seed_steps, t.seed_steps)
         if resume:

@@ -34,7 +34,7 @@ from alda.runtime import tune_allocator
 tune_allocator()
 torch.manual_seed(0)
 buf = _filled_replay(action_dim=1)
-agent = make("alda", (9, 64, 64), 1, {"precision": sys.argv[3]})
+agent = make("alda", (9, 64, 64), 1, speed={"precision": sys.argv[3]})
 for step in range(2):  # warm-up
     agent.update_batch(buf.sample(64), step)
 t0, n = time.perf_counter(), 0

@@ -16,7 +16,8 @@
 # Per agent:
 # - alda, sac, qlae: precision auto (bf16 where the CPU has native bf16 instructions,
 #   else fp32) and torch.compile, their speed switches; meta.json records the precision.
-# - sac_ae, svea, darla, repo: fp32 eager, they have no speed switches.
+# - sac_ae, svea, darla, repo: fp32 eager: the study started (at commit 2e3a7ee) before
+#   they had the speed switches, and it keeps one setting per agent across its runs.
 # - svea: agent.augmentation=conv (random convolution): no image set is available here
 #   that is not drawn from the evaluation suites, so these runs are "SVEA (conv)", not
 #   the paper's Places365 overlay.
@@ -58,9 +59,9 @@ settings:
   train.time_limit_min: 0
   train.analysis_frames: 0  # alda analyze runs on the final checkpoints afterwards
 agent_settings:
-  alda: {agent.precision: auto, agent.compile: default}
-  sac: {agent.precision: auto, agent.compile: default}
-  qlae: {agent.precision: auto, agent.compile: default}
+  alda: {speed.precision: auto, speed.compile: default}
+  sac: {speed.precision: auto, speed.compile: default}
+  qlae: {speed.precision: auto, speed.compile: default}
   svea: {agent.augmentation: conv}
   darla: {train.seed_steps: 1600}
 budget:

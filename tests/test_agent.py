@@ -119,7 +119,7 @@ def test_actor_loss_trains_only_actor_and_its_projection(agent):
 def test_alda_loss_trains_encoder_and_decoder_not_codebook(agent):
     agent.zero_grad(set_to_none=True)
     batch = random_batch()
-    loss, metrics = agent.alda_loss(batch, agent.encode(batch).z_new)
+    loss, metrics = agent.autoencoder_loss(batch, agent.encode(batch).z_new)
     loss.backward()
     trained = {n.split(".")[0] for n, p in agent.named_parameters()
                if p.grad is not None and p.grad.abs().sum() > 0}
@@ -215,9 +215,11 @@ def test_update_schedule_actor_and_targets_every_second_step():
 def test_one_encoder_pass_equals_separate_passes():
     """The fast path gives every loss and every parameter's update of the straightforward
     computation (each loss encoding its own full stacks)."""
+    from alda.bench import SeparatePassesALDA
+
     torch.manual_seed(0)
-    fast = make("alda", OBS, 2, {"reuse_encoder_pass": True})
-    slow = make("alda", OBS, 2, {"reuse_encoder_pass": False})
+    fast = make("alda", OBS, 2)
+    slow = SeparatePassesALDA(OBS, 2, ALDAConfig())
     slow.load_state_dict(fast.state_dict())
     batch = random_batch(b=6)
     # Gradients at the same parameters: critic (with the TD target) and ALDA losses.
@@ -228,7 +230,7 @@ def test_one_encoder_pass_equals_separate_passes():
         torch.manual_seed(1)
         encoded = agent.encode(batch)
         c_loss, _ = agent.critic_loss(batch, encoded)
-        a_loss, _ = agent.alda_loss(batch, encoded.z_new)
+        a_loss, _ = agent.autoencoder_loss(batch, encoded.z_new)
         (c_loss + a_loss).backward()
         grads.append({n: p.grad.clone() for n, p in agent.named_parameters()
                       if p.grad is not None})
@@ -269,11 +271,12 @@ def test_config_defaults_match_spec():
         0.01, 0.0, 0.1)
 
 
-def paired_agents(config: dict) -> tuple:
-    """A default (fp32, eager) agent and one with `config`, holding the same weights."""
+def paired_agents(speed: dict) -> tuple:
+    """A default (fp32, eager) agent and one with the `speed` section, holding the same
+    weights."""
     torch.manual_seed(0)
     ref = make("alda", OBS, 2)
-    fast = make("alda", OBS, 2, config)
+    fast = make("alda", OBS, 2, speed=speed)
     fast.load_state_dict(ref.state_dict())
     return ref, fast
 
@@ -330,8 +333,9 @@ def test_channels_last_layers_match_fp32_and_run_in_channels_last():
 def test_unknown_channels_last_layer_is_one_clear_error():
     from alda.errors import AldaError
 
-    with pytest.raises(AldaError, match="accepted: encoder.convs.0"):
-        make("alda", OBS, 2, {"channels_last_layers": ["encoder.conv.0"]})
+    with pytest.raises(AldaError, match="no conv layer 'encoder.conv.0'; its layers: "
+                                        "encoder.convs.0"):
+        make("alda", OBS, 2, speed={"channels_last_layers": ["encoder.conv.0"]})
 
 
 @pytest.mark.slow

@@ -3,20 +3,25 @@ trains end to end, checkpoints and resumes through the shared harness."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from alda.agents import AGENTS, load_agent, make
 from alda.analysis import analyze
 from alda.envs import make_env
-from alda.replay import Batch
+from alda.errors import AldaError
+from alda.replay import Batch, ReplayBuffer
 from alda.train import Trainer, make_config
 
 OBS = (9, 64, 64)
 SMALL = {"hidden_dim": 32, "embedding_size": 32}
-BUILT_IN = ("alda", "sac", "alda_cg", "alda_framestack", "qlae", "bioae", "sac_ae", "svea",
-            "darla", "repo")
+# Every agent the project registers: a new built-in agent is tested here by adding its file
+# (and its `tiny_settings`, the overrides that make its run take seconds).
+BUILT_IN = tuple(n for n, cls in AGENTS.items() if cls.__module__.startswith("alda.agents."))
 
 
 def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
@@ -73,22 +78,10 @@ def test_critic_gradient_reaches_the_encoder_in_alda_cg_and_not_in_alda():
 @pytest.mark.parametrize("name", BUILT_IN)
 def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     assert name in AGENTS
-    common = [f"agent_name={name}", "env.action_repeat=25", "env.image_size=32",
-              "train.seed_steps=20", "train.seed_updates=1", "train.batch_size=4",
-              "train.eval_episodes=0", "train.log_every=10", "train.threads=1",
-              "train.checkpoint_every=20", "agent.hidden_dim=16", "agent.embedding_size=16",
-              "train.analysis_frames=0"]
-    if name == "svea":  # 32px frames fit 4 of its conv layers; conv needs no image folder
-        common += ["agent.num_shared_layers=4", "agent.augmentation=conv"]
-    if name == "repo":  # 64px (its unpadded encoder), short sequences, one update a step
-        common = [o for o in common if not o.startswith(("agent.hidden_dim",
-                                                         "agent.embedding_size"))]
-        common += ["env.image_size=64", "agent.belief_size=16", "agent.state_size=4",
-                   "agent.hidden_size=16", "agent.batch_size=2", "agent.sequence_length=4",
-                   "agent.horizon=3", "agent.train_every=1", "agent.train_steps=1"]
-    if name == "darla":  # stage 1 of one beta-VAE update stands for the seed burst
-        common += ["agent.vae_updates=1", "agent.vae_batch_size=4", "agent.latent_dim=4",
-                   "agent.vae_hidden=16"]
+    common = [f"agent_name={name}", "env.action_repeat=25", "train.seed_steps=20",
+              "train.seed_updates=1", "train.batch_size=4", "train.eval_episodes=0",
+              "train.log_every=10", "train.threads=1", "train.checkpoint_every=20",
+              "train.analysis_frames=0", *AGENTS[name].tiny_settings]
     run = tmp_path / name
     Trainer(make_config("cpu", common + ["train.steps=21"]), run, quiet=True).run()
     cfg = make_config("cpu", common + ["train.steps=22"])
@@ -101,7 +94,7 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     if name == "repo":
         return
     loaded = load_agent(ckpt)
-    env = make_env("cartpole-balance", image_size=32, action_repeat=25)
+    env = make_env("cartpole-balance", image_size=obs_side(name), action_repeat=25)
     summary = analyze(loaded.agent.eval(), env, tmp_path / "analysis", frames=50, quiet=True)
     assert "disentanglement.csv" in summary["files"], summary["skipped"]
     assert set(summary["disentanglement"]) >= {"train/encoder_output"}
@@ -126,7 +119,7 @@ def test_qlae_quantises_by_argmin_and_its_two_losses_train_codebook_and_encoder(
     assert agent.config.quantization_weight == 0.01 and agent.config.commitment_weight == 0.01
     batch = random_batch()
     z_new = agent.encode(batch).z_new
-    loss, metrics = agent.alda_loss(batch, z_new)
+    loss, metrics = agent.autoencoder_loss(batch, z_new)
     assert {"quantization", "commitment", "bce"} <= set(metrics)
     assert trained_by(agent, loss) == {"encoder", "decoder", "latent"}  # codebook moves
     # A zero quantisation weight would leave the codebook fixed: refused.
@@ -144,7 +137,7 @@ def test_bioae_latents_are_non_negative_and_its_energies_are_the_papers():
     assert torch.equal(agent.latent(z), torch.tensor([[0.0, 2.0, 0.5]]))
     batch = random_batch()
     z_new = agent.encode(batch).z_new
-    loss, m = agent.alda_loss(batch, z_new)
+    loss, m = agent.autoencoder_loss(batch, z_new)
     # Activity energy: 0.5 * sum of squared rectified latents, mean over frames.
     expected = (0.5 * torch.relu(z_new).pow(2)).sum(-1).mean()
     assert m["activity_energy"].item() == pytest.approx(expected.item(), rel=1e-6)
@@ -172,7 +165,7 @@ def test_framestack_encodes_and_reconstructs_the_9_channel_stack_without_history
     assert encoded.z_new.shape == (4, 12) and encoded.z_obs.shape == (4, 1, 12)
     logits = agent.fast.decode(agent.decoder, encoded.z_new)
     assert logits.shape == batch.obs.shape  # the whole stack is reconstructed
-    loss, _ = agent.alda_loss(batch, encoded.z_new)
+    loss, _ = agent.autoencoder_loss(batch, encoded.z_new)
     assert trained_by(agent, loss) == {"encoder", "decoder"}
     c_loss, _ = agent.critic_loss(batch, agent.encode(batch))
     assert trained_by(agent, c_loss) == {"critic", "critic_projection", "latent"}
@@ -333,3 +326,155 @@ def test_decoded_frames_are_images_and_darla_stores_its_decoder_once():
         "decoder." + k[len("vae.decoder."):]: v for k, v in state["networks"].items()
         if k.startswith("vae.decoder.")}}
     make("darla", OBS, 2, {"hidden_dim": 32, "latent_dim": 4}).load_train_state(state)
+
+
+# ------------------------------------------------------- every agent on the fast path
+def tiny_agent_settings(name: str) -> tuple[int, dict]:
+    """(frame side, agent settings) from an agent's `tiny_settings`."""
+    side, settings = 64, {}
+    for item in AGENTS[name].tiny_settings:
+        key, value = item.split("=", 1)
+        if key == "env.image_size":
+            side = int(value)
+        elif key.startswith("agent."):
+            settings[key[len("agent."):]] = yaml.safe_load(value)
+    return side, settings
+
+
+def obs_side(name: str) -> int:
+    return tiny_agent_settings(name)[0]
+
+
+def tiny_pair(name: str, speed: dict) -> tuple:
+    """Agent `name` at its tiny settings twice with the same weights: fp32 eager, and
+    with the speed section `speed`."""
+    side, settings = tiny_agent_settings(name)
+    torch.manual_seed(0)
+    ref = make(name, (9, side, side), 2, settings)
+    other = make(name, (9, side, side), 2, settings, speed)
+    other.load_state_dict(ref.state_dict())
+    return ref, other
+
+
+def tiny_batches(agent, n: int = 2) -> list:
+    """Batches of random frames of the kind the agent samples (transitions or sequences)."""
+    side = agent.obs_shape[-1]
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(200, (3, side, side), 2, 3, seed=0)
+    for i in range(150):
+        if i % 50 == 0:
+            buf.add_first(rng.integers(0, 256, (9, side, side), dtype=np.uint8))
+        buf.add(rng.uniform(-1, 1, 2), float(rng.uniform()),
+                rng.integers(0, 256, (9, side, side), dtype=np.uint8), False)
+    c = agent.config
+    if hasattr(c, "sequence_length"):
+        return [buf.sample_sequences(c.batch_size, c.sequence_length) for _ in range(n)]
+    return [buf.sample(8) for _ in range(n)]
+
+
+def paired_steps(ref, other, steps: int = 2) -> list[tuple[dict, dict]]:
+    """The pre-training update, then ordinary updates (with and without the actor step),
+    of both agents on the same batches with the same sampling noise, each from the same
+    weights and optimiser states (the reference's), so that each update's metrics differ
+    only by how that update computes."""
+    from alda.bench import OneBatch
+
+    out = []
+    for step, batch in enumerate(tiny_batches(ref, steps + 1)):
+        pair = []
+        other.load_train_state(copy.deepcopy(ref.train_state()))
+        for agent in (ref, other):
+            torch.manual_seed(10 + step)
+            replay = OneBatch(batch)
+            pair.append(agent.pretrain_update(replay, step, 0) if step == 0
+                        else agent.update(replay, step))
+        out.append(tuple(pair))
+    return out
+
+
+# Metrics an update computes before its first optimiser step (the critic's, RePo's model's,
+# DARLA's stage-1 beta-VAE's): from the same weights they differ only by rounding. Later
+# metrics read weights an Adam step has moved, and Adam moves a weight by about its
+# learning rate whatever its gradient's size, so in these tiny networks rounding noise on
+# near-zero gradients moves them by up to ~10%: they are only checked to be there.
+FIRST_COMPUTED = {"critic_loss", "q1", "q2", "target_q", "critic_loss_clean",
+                  "critic_loss_augmented", "reward_loss", "kl", "vae_loss", "reconstruction"}
+
+
+def assert_same_update(m_ref: dict, m_other: dict, rel: float, abs: float) -> None:
+    assert m_ref.keys() == m_other.keys() and m_ref.keys() & FIRST_COMPUTED
+    for k, v in m_ref.items():
+        if k in FIRST_COMPUTED:
+            assert m_other[k] == pytest.approx(v, rel=rel, abs=abs), k
+        assert np.isfinite(m_other[k]), k
+
+
+def conv_calls(agent) -> list[tuple[bool, bool]]:
+    """(autocast on, input channels-last) of every conv call from now on."""
+    seen: list[tuple[bool, bool]] = []
+    for _, module in agent.named_modules():
+        if isinstance(module, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
+            module.register_forward_pre_hook(lambda m, args: seen.append((
+                torch.is_autocast_enabled("cpu"),
+                args[0].is_contiguous(memory_format=torch.channels_last))))
+    return seen
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_every_agent_runs_its_conv_stacks_in_bf16_and_matches_fp32(name):
+    ref, bf16 = tiny_pair(name, {"precision": "bf16"})
+    assert ref.conv_stacks and bf16.fast.precision(torch.device("cpu")) == "bf16"
+    seen = conv_calls(bf16)
+    for m32, m16 in paired_steps(ref, bf16):
+        # bfloat16 keeps ~3 significant digits: the losses agree to a few percent.
+        assert m32.keys() == m16.keys()
+        for k, v in m32.items():
+            assert m16[k] == pytest.approx(v, rel=0.05, abs=0.05), k
+    obs = np.random.default_rng(1).integers(0, 256, ref.obs_shape, dtype=np.uint8)
+    bf16.act(obs, sample=False)
+    # Every convolution of the updates and of acting ran under bf16 autocast: no conv
+    # stack of the agent bypasses the fast path.
+    assert seen and all(autocast for autocast, _ in seen)
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_every_agent_takes_channels_last_layers_with_the_same_numbers(name):
+    side, settings = tiny_agent_settings(name)
+    layers = list(make(name, (9, side, side), 2, settings).conv_layers())
+    ref, mixed = tiny_pair(name, {"channels_last_layers": layers})
+    seen = conv_calls(mixed)
+    for m_ref, m_mixed in paired_steps(ref, mixed):  # only the memory layout differs
+        assert_same_update(m_ref, m_mixed, rel=1e-4, abs=1e-5)
+    assert seen and all(channels_last for _, channels_last in seen)
+    assert ref.state_dict().keys() == mixed.state_dict().keys()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_every_agent_compiles_its_conv_stacks_with_the_same_numbers(name):
+    ref, compiled = tiny_pair(name, {"compile": "default"})
+    for m_ref, m_compiled in paired_steps(ref, compiled):
+        # Compiled kernels fuse and reorder float sums: equal up to float rounding.
+        assert_same_update(m_ref, m_compiled, rel=1e-3, abs=1e-4)
+    # The compiled views were used, and stay out of the module tree: checkpoints of
+    # compiled and eager agents are interchangeable.
+    assert compiled.fast._compiled
+    ref.load_state_dict(compiled.state_dict())
+
+
+def test_speed_settings_an_agent_cannot_apply_are_one_clear_error():
+    from alda.agents.base import Agent
+    from alda.config import SpeedConfig
+
+    class Stackless(AGENTS["alda"]):  # as an agent of another package that names none
+        name = "stackless"
+        conv_stacks = ()
+
+    agent = Stackless((9, 32, 32), 2, AGENTS["alda"].config_class(hidden_dim=16))
+    assert isinstance(agent, Agent)
+    agent.use_speed(SpeedConfig(precision="auto"))  # auto: fp32 where nothing can take bf16
+    for bad in ({"precision": "bf16"}, {"compile": "default"},
+                {"channels_last_layers": ["encoder.convs.0"]}):
+        with pytest.raises(AldaError, match="stackless runs no conv stack through the fast "
+                                            "path"):
+            agent.use_speed(SpeedConfig(**bad))

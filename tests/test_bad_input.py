@@ -231,12 +231,13 @@ def test_non_finite_weights_are_named_by_their_key(run_copy):
 def test_resume_falls_back_past_a_damaged_newest_checkpoint(run_copy, capsys, damage):
     path = run_copy / "checkpoints" / "step_000000080.pt"
     DAMAGE[damage][0](path)
-    assert main(["train", "--resume", str(run_copy), "train.steps=120"]) == 0
+    # A few steps past the intact checkpoint show the run goes on from there.
+    assert main(["train", "--resume", str(run_copy), "train.steps=84"]) == 0
     out = capsys.readouterr().out
     assert "skipping step_000000080.pt" in out
     assert f"resumed from {run_copy / 'checkpoints' / 'step_000000040.pt'} at step 40" in out
     assert load_checkpoint(sorted((run_copy / "checkpoints").glob("step_*.pt"))[-1])[
-        "step"] == 120
+        "step"] == 84
 
 
 # ------------------------------------------------------- 5. --out and --force

@@ -8,7 +8,7 @@ from alda.bench import _filled_replay, time_updates
 
 def test_time_updates_counts_more_flops_for_the_straightforward_computation():
     buf = _filled_replay(action_dim=2, n=300)
-    out = time_updates({"fast": {}, "straightforward": {"reuse_encoder_pass": False}},
+    out = time_updates({"fast": {}, "straightforward": {"separate_passes": True}},
                        batch_size=2, action_dim=2, repeats=1, device=torch.device("cpu"),
                        buf=buf)
     assert set(out) == {"fast", "straightforward"}
@@ -36,8 +36,8 @@ def test_tune_layers_times_every_conv_call_of_an_update_and_recommends_valid_lay
     assert set(r["channels_last_layers"]) <= set(CONV_LAYER_NAMES)
     # The printed override is accepted as it is.
     [(key, value)] = parse_overrides([r["override"]], ["channels_last_layers"])
-    assert key == "agent.channels_last_layers" and value == r["channels_last_layers"]
-    make("alda", (9, 64, 64), 2, {"channels_last_layers": value})
+    assert key == "speed.channels_last_layers" and value == r["channels_last_layers"]
+    make("alda", (9, 64, 64), 2, speed={"channels_last_layers": value})
 
 
 @pytest.mark.slow
@@ -46,7 +46,7 @@ def test_release_like_variant_runs_the_same_update_in_a_default_allocator_proces
 
     tune_allocator()
     buf = _filled_replay(action_dim=2, n=300)
-    sf = {"reuse_encoder_pass": False}
+    sf = {"separate_passes": True}
     out = time_updates({"straightforward": sf}, batch_size=2, action_dim=2, repeats=2,
                        device=torch.device("cpu"), buf=buf, default_allocator={"release": sf})
     assert set(out) == {"straightforward", "release"}
@@ -68,5 +68,7 @@ def test_bf16_is_timed_only_where_native_or_asked(monkeypatch):
     assert "bf16" not in variants_for("alda", bf16=timed)
     monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ("avx512_bf16",))
     assert bf16_timed("auto", cpu)[0] and not bf16_timed("off", cpu)[0]
-    assert variants_for("alda", bf16=True)["bf16"] == {"precision": "bf16"}
-    assert "bf16" not in variants_for("sac_ae", bf16=True)  # no precision switch
+    assert variants_for("alda", bf16=True)["bf16"] == {"agent": {},
+                                                       "speed": {"precision": "bf16"}}
+    # Every built-in agent's conv stacks run on the fast path: bf16 is timed for each.
+    assert variants_for("sac_ae", bf16=True)["bf16"]["speed"] == {"precision": "bf16"}

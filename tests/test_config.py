@@ -1,5 +1,7 @@
 """Config validation: every bad input is one clear AldaError naming the problem."""
 
+import dataclasses
+
 import pytest
 
 from alda.config import load_preset, preset_names
@@ -29,8 +31,10 @@ def test_overrides_dotted_and_bare():
     (["bacth_size=3"], "did you mean batch_size"),
     (["agent.betta=3"], "did you mean agent.beta"),
     (["train.steps=ten"], "train.steps: expected int"),
-    (["agent.reuse_encoder_pass=maybe"], "expected bool"),
-    (["agent.precision=fp8"], "agent.precision"),
+    (["agent.reuse_encoder_pass=false"], "agent.reuse_encoder_pass=False is no longer "
+                                         "supported"),
+    (["speed.precision=fp8"], "speed.precision: expected 'fp32' | 'bf16' | 'auto'"),
+    (["agent.precision=fp8"], "speed.precision: expected"),  # its old place moves to speed
     (["batch_size=200", "buffer_capacity=100"], "larger than train.buffer_capacity"),
     (["frame_stack=0"], "frame_stack must be >= 1"),
     (["env.colors=/no/such/file.json"], "path does not exist"),
@@ -91,6 +95,49 @@ def test_a_removed_setting_loads_at_its_old_harmless_value_and_refuses_any_other
     assert cfg.beta == 10.0 and not hasattr(cfg, "channels_last")
     with pytest.raises(AldaError, match="agent.channels_last=True is no longer supported"):
         build_dataclass(ALDAConfig, {"channels_last": True}, prefix="agent")
+
+
+def test_configs_of_the_layout_before_the_speed_section_load_with_the_same_meaning():
+    from alda.agents import AGENTS
+    from alda.config import Config, build_dataclass
+    from alda.errors import AldaError
+
+    # A run or checkpoint written when the speed switches were agent keys.
+    old = {"agent_name": "alda", "agent": {"precision": "auto", "compile": "default",
+                                           "channels_last_layers": ["encoder.convs.0"],
+                                           "reuse_encoder_pass": True, "beta": 10.0}}
+    cfg = build_dataclass(Config, old)
+    assert (cfg.speed.precision, cfg.speed.compile, cfg.speed.channels_last_layers) == (
+        "auto", "default", ["encoder.convs.0"])
+    assert cfg.agent == {"reuse_encoder_pass": True, "beta": 10.0}
+    agent_cfg = build_dataclass(AGENTS["alda"].config_class, cfg.agent, prefix="agent")
+    assert agent_cfg.beta == 10.0 and not hasattr(agent_cfg, "reuse_encoder_pass")
+    # The same override in both places must agree.
+    cfg = make_config("cpu", ["agent.precision=bf16", "speed.precision=bf16"])
+    assert cfg.speed.precision == "bf16" and "precision" not in cfg.agent
+    with pytest.raises(AldaError, match="agent.precision='bf16' and speed.precision='fp32' "
+                                        "disagree"):
+        make_config("cpu", ["agent.precision=bf16", "speed.precision=fp32"])
+    # BioAE accepted five ALDA keys that did nothing for it; old runs hold their defaults.
+    bio = build_dataclass(AGENTS["bioae"].config_class, {
+        "values_per_latent": 12, "beta": 100.0, "latent_lr": 1e-3,
+        "commitment_weight": 0.01, "quantization_weight": 0.0}, prefix="agent")
+    assert not hasattr(bio, "beta")
+    with pytest.raises(AldaError, match="agent.beta=5 is no longer supported .bioae has no "
+                                        "codebook"):
+        make_config("cpu", ["agent_name=bioae", "agent.beta=5"])
+
+
+def test_each_agent_config_holds_only_keys_that_act_on_it():
+    from alda.agents import AGENTS
+
+    keys = {n: {f.name for f in dataclasses.fields(c.config_class)} for n, c in AGENTS.items()}
+    for name in AGENTS:  # the speed switches are the harness's section, not agent keys
+        assert not keys[name] & {"precision", "compile", "channels_last_layers",
+                                 "reuse_encoder_pass"}, name
+    assert not keys["bioae"] & {"values_per_latent", "beta", "latent_lr",
+                                "commitment_weight", "quantization_weight"}
+    assert {"activity_weight", "weight_energy_weight"} <= keys["bioae"]
 
 
 def test_a_preset_may_start_from_another_and_set_only_what_differs(tmp_path):

@@ -21,7 +21,7 @@ def test_native_bf16_is_read_from_the_cpus_flags():
 def test_auto_takes_bf16_only_where_native_and_an_explicit_setting_as_given(monkeypatch):
     monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ())
     assert resolve_precision("auto", "cpu")[0] == "fp32"
-    assert resolve_precision("bf16", "cpu") == ("bf16", "agent.precision=bf16 as set")
+    assert resolve_precision("bf16", "cpu") == ("bf16", "speed.precision=bf16 as set")
     assert resolve_precision("auto", "cuda")[0] == "bf16"
     monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ("avx512_bf16",))
     precision, why = resolve_precision("auto", "cpu")

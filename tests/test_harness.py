@@ -190,7 +190,7 @@ def test_pretraining_phase_stopped_midway_resumes_exactly(tmp_path, monkeypatch)
 def test_help_config_lists_every_key_with_its_default_and_description(capsys):
     assert main(["train", "--help-config"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert "agent.channels_last_layers = []  # conv layers run in NHWC inside the NCHW " \
+    assert "speed.channels_last_layers = []  # conv layers run in NHWC inside the NCHW " \
            "stacks (alda bench --tune-layers says which)" in out
     assert any(line.startswith("train.eval_suites = ['train', 'color_hard', 'distracting_cs']")
                for line in out)

@@ -279,7 +279,7 @@ def test_meta_records_the_precision_auto_chose_and_why(tmp_path, monkeypatch):
     import alda.fastpath as fastpath
 
     monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ())  # a CPU without bf16
-    cfg = tiny("train.steps=30", "train.eval_episodes=0", "agent.precision=auto")
+    cfg = tiny("train.steps=30", "train.eval_episodes=0", "speed.precision=auto")
     trainer = Trainer(cfg, tmp_path / "run", quiet=True)
     meta = json.loads((tmp_path / "run" / "meta.json").read_text())
     assert trainer.precision == meta["precision"] == "fp32"
@@ -292,11 +292,12 @@ def test_meta_records_the_precision_auto_chose_and_why(tmp_path, monkeypatch):
     assert meta["precision"] == "bf16" and "amx_bf16" in meta["precision_reason"]
     assert trainer.agent.fast.precision(torch.device("cpu")) == "bf16"
     trainer.evaluator.close()
-    # An agent without a precision switch records fp32 and says why.
+    # Set explicitly, it is taken as set, and said so.
     other = Trainer(tiny("agent_name=sac_ae", "train.steps=30", "train.eval_episodes=0",
-                         "agent.hidden_dim=16"), tmp_path / "run3", quiet=True)
+                         "speed.precision=bf16"), tmp_path / "run3", quiet=True)
     meta = json.loads((tmp_path / "run3" / "meta.json").read_text())
-    assert meta["precision"] == "fp32" and "no precision switch" in meta["precision_reason"]
+    assert meta["precision"] == "bf16" and meta["precision_reason"] == (
+        "speed.precision=bf16 as set")
     other.evaluator.close()
 
 

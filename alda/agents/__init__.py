@@ -40,7 +40,7 @@ from alda.agents.sac import SAC, SACConfig
 from alda.agents.sac_ae import SACAE
 from alda.agents.sac_alda import SACALDA, ALDAConfig
 from alda.agents.svea import SVEA
-from alda.config import Config, build_dataclass
+from alda.config import Config, SpeedConfig, build_dataclass
 from alda.errors import AldaError
 
 AGENTS: dict[str, type[Agent]] = {}
@@ -176,12 +176,18 @@ def config_classes() -> dict[str, type]:
     return {name: cls.config_class for name, cls in AGENTS.items()}
 
 
-def make(name: str, obs_shape: tuple[int, ...], action_dim: int, config: Any = None) -> Agent:
-    """Build agent `name`. `config` is its config dataclass, a dict of overrides, or None."""
+def make(name: str, obs_shape: tuple[int, ...], action_dim: int, config: Any = None,
+         speed: SpeedConfig | dict[str, Any] | None = None) -> Agent:
+    """Build agent `name`. `config` is its config dataclass, a dict of overrides, or None;
+    `speed` the speed section (a SpeedConfig or a dict; None: fp32 eager)."""
     cls = agent_class(name)
     if config is None or isinstance(config, dict):
         config = build_dataclass(cls.config_class, config or {}, prefix="agent")
-    return cls(obs_shape, action_dim, config)
+    agent = cls(obs_shape, action_dim, config)
+    if speed is not None:
+        agent.use_speed(speed if isinstance(speed, SpeedConfig) else
+                        build_dataclass(SpeedConfig, speed, prefix="speed"))
+    return agent
 
 
 @dataclass
@@ -208,6 +214,7 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
     cls = agent_class(state["agent_name"])
     agent = cls(tuple(state["obs_shape"]), state["action_dim"],
                 build_dataclass(cls.config_class, cfg.agent, prefix="agent"))
+    agent.use_speed(cfg.speed)
     agent.to(device)
     try:
         agent.load_train_state(state["agent"])

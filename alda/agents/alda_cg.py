@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import torch
 
-from alda.agents.sac_alda import SACALDA, ALDAConfig, Latents
+from alda.agents.sac_alda import SACALDA, Latents
 from alda.replay import Batch
 
 
 class ALDACriticGradients(SACALDA):
     name = "alda_cg"
-    config_class = ALDAConfig
 
     def critic_trains(self) -> list[torch.nn.Parameter]:
         return [*self.history_encoder.parameters(), *self.encoder.parameters()]

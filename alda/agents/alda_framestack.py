@@ -12,44 +12,25 @@ import copy
 
 import torch
 
-from alda.agents.base import fused_optimizer
-from alda.agents.sac import SAC
-from alda.agents.sac_alda import SACALDA, ALDAConfig, Latents
-from alda.fastpath import FastPath
-from alda.networks import Decoder, Encoder, conv_layers
+from alda.agents.sac_alda import SACALDA, Latents
+from alda.networks import Decoder, Encoder
 from alda.replay import Batch
 
 
 class ALDAFramestack(SACALDA):
     name = "alda_framestack"
-    config_class = ALDAConfig
 
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
-                 config: ALDAConfig | None = None):
-        config = config or ALDAConfig()
-        SAC.__init__(self, obs_shape, action_dim, config)  # not ALDA's per-frame layout
-        c = config
-        channels, size = obs_shape[0], obs_shape[-1]
-        self.frame_stack = channels // 3
-        self.fast = FastPath(c.precision, c.compile)
+    def build_networks(self, channels: int, size: int) -> None:
+        """The stack layout: encoder and decoder of the whole stack, the association, the
+        heads on its output; targets of the encoder and the association."""
+        c = self.config
         self.encoder = Encoder(c.num_latents, size, channels=channels)
         self.decoder = Decoder(c.num_latents, size, channels=channels)
         self.latent = self.make_latent()
         self.build_sac(init=(self.encoder, self.decoder), critic_trains=(),
                        feature_dim=c.num_latents)
-        if c.channels_last_layers:
-            raise ValueError("agent.channels_last_layers is not supported by alda_framestack")
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
         self.latent_target = copy.deepcopy(self.latent).requires_grad_(False)
-        self.autoencoder_optimizer = fused_optimizer(
-            torch.optim.AdamW, [*self.encoder.parameters(), *self.decoder.parameters()],
-            lr=c.encoder_lr, weight_decay=c.encoder_weight_decay)
-        self.latent_optimizer = fused_optimizer(torch.optim.Adam, self.latent.parameters(),
-                                                lr=c.latent_lr)
-
-    def conv_layers(self) -> dict[str, torch.nn.Module]:
-        return {f"{part}.{name}": m for part in ("encoder", "decoder")
-                for name, m in conv_layers(getattr(self, part)).items()}
 
     def encode_stack(self, obs: torch.Tensor, target: bool = False,
                      compiled: bool = True) -> torch.Tensor:

@@ -12,6 +12,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from alda.config import SpeedConfig
+from alda.errors import AldaError
+from alda.fastpath import FastPath
+from alda.networks import conv_layers, run_in_channels_last
 from alda.replay import ReplayBuffer
 
 
@@ -20,9 +24,12 @@ class Agent(nn.Module, abc.ABC):
 
     Subclasses define `name`, `config_class` (a dataclass validated by `alda.config`),
     build their networks and optimisers in `__init__`, and implement `act`, `update` and
-    `optimizers`. The module's `state_dict` holds every network; `optimizers()` names
-    every optimiser, so checkpoints and resume need nothing agent-specific. Register a new
-    agent with `alda.agents.register`.
+    `optimizers`. An agent with convolutional stacks names them in `conv_stacks` and runs
+    them through `self.fast` (`self.fast.encode(self.encoder, frames)`): the run's `speed`
+    section (bf16, torch.compile, channels-last layers) then applies to it. The module's
+    `state_dict` holds every network; `optimizers()` names every optimiser, so checkpoints
+    and resume need nothing agent-specific. Register a new agent with
+    `alda.agents.register`.
 
     The training loop calls, in order: `reset()` at every episode start (training and
     evaluation), `act` every step, the pre-training phase once when the random seed phase
@@ -32,12 +39,51 @@ class Agent(nn.Module, abc.ABC):
 
     name: ClassVar[str]
     config_class: ClassVar[type]
+    # Attribute paths of the conv stacks `self.fast` runs (e.g. ("encoder", "decoder")):
+    # what the speed section applies to. An agent without any takes fp32 eager only.
+    conv_stacks: ClassVar[tuple[str, ...]] = ()
+    # Overrides that make a run of this agent take seconds (small frames and networks):
+    # the per-agent tests run every registered agent with them (tests/test_agents.py).
+    tiny_settings: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, config: Any):
         super().__init__()
         self.obs_shape = tuple(obs_shape)
         self.action_dim = int(action_dim)
         self.config = config
+        # fp32 eager until the harness applies the run's speed section (`use_speed`).
+        self.speed, self.fast = SpeedConfig(), FastPath()
+
+    def conv_layers(self) -> dict[str, nn.Module]:
+        """The convolutions of the conv stacks by name ("encoder.convs.0"): the names
+        `speed.channels_last_layers` takes."""
+        return {f"{stack}.{name}": m for stack in self.conv_stacks
+                for name, m in conv_layers(self.get_submodule(stack)).items()}
+
+    def use_speed(self, speed: SpeedConfig) -> Agent:
+        """Apply a run's speed section: its precision and compilation to `self.fast`, and
+        channels-last to the named conv layers and to their twins in a target stack
+        (`encoder_target.convs.0` for `encoder.convs.0`). Same mathematics (tested per
+        agent); refused where it cannot apply."""
+        if not self.conv_stacks and (speed.precision == "bf16" or speed.compile != "off"
+                                     or speed.channels_last_layers):
+            raise AldaError(f"agent {self.name} runs no conv stack through the fast path "
+                            "(its class names no conv_stacks): speed.precision=bf16, "
+                            "speed.compile and speed.channels_last_layers do nothing for "
+                            "it; leave them at auto or fp32, off and []")
+        layers = self.conv_layers()
+        unknown = [n for n in speed.channels_last_layers if n not in layers]
+        if unknown:
+            raise AldaError(f"speed.channels_last_layers: {self.name} has no conv layer "
+                            f"{unknown[0]!r}; its layers: {', '.join(layers)}")
+        for name in speed.channels_last_layers:
+            run_in_channels_last(layers[name])
+            stack, _, rest = name.partition(".")
+            twin = f"{stack}_target.{rest}"
+            with contextlib.suppress(AttributeError):
+                run_in_channels_last(self.get_submodule(twin))
+        self.speed, self.fast = speed, FastPath(speed.precision, speed.compile)
+        return self
 
     @property
     def device(self) -> torch.device:

@@ -2,19 +2,21 @@
 the paper's BioAE ablation: non-negative latents (the encoder's output rectified) with
 an activity energy 0.5 |z|^2 and a weight energy (the squared weights of the decoder's
 fully connected layers) beside a summed binary cross-entropy; no association and no
-codebook. As in SAC+ALDA the critic reads the latents detached (it trains the history
-encoder, not the encoder), and the actor the detached embedding.
+codebook. The autoencoder-SAC base of alda/agents/autoencoder_sac.py, as SAC+ALDA's: the
+critic reads the latents detached (it trains the history encoder, not the encoder), and
+the actor the detached embedding.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from alda.agents.sac_alda import SACALDA, ALDAConfig, psnr
+from alda.agents.autoencoder_sac import AutoencoderSAC, AutoencoderSACConfig, psnr
 from alda.config import option
 from alda.replay import Batch
 
@@ -27,7 +29,18 @@ class RectifiedLatent(nn.Module):
 
 
 @dataclass
-class BioAEConfig(ALDAConfig):
+class BioAEConfig(AutoencoderSACConfig):
+    # Keys that BioAE accepted from ALDA's config while they did nothing for it (no
+    # codebook, no commitment): old runs and checkpoints hold their defaults.
+    removed_keys: ClassVar[dict[str, Any]] = {
+        **AutoencoderSACConfig.removed_keys, "values_per_latent": 12, "beta": 100.0,
+        "latent_lr": 1e-3, "commitment_weight": 0.01, "quantization_weight": 0.0}
+    removed_reasons: ClassVar[dict[str, str]] = {
+        **AutoencoderSACConfig.removed_reasons, **{
+            k: "bioae has no codebook and no commitment loss: the key never acted on it"
+            for k in ("values_per_latent", "beta", "latent_lr", "commitment_weight",
+                      "quantization_weight")}}
+
     # Sources: the ALDA authors' BioAE settings (SumeetBatra/disentanglement_playground,
     # disentangle/configs/bio_ae.yaml and disentangle/autoencoder/bio_ae.py: summed BCE
     # weight 1, activity ("ent") 1.0, weight energy 0.03 on the decoder's non-conv
@@ -45,10 +58,11 @@ class BioAEConfig(ALDAConfig):
             raise ValueError("agent.activity_weight and weight_energy_weight must be >= 0")
 
 
-class SACBioAE(SACALDA):
+class SACBioAE(AutoencoderSAC):
     name = "bioae"
     config_class = BioAEConfig
     config: BioAEConfig
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")
 
     def make_latent(self) -> nn.Module:
         return RectifiedLatent()
@@ -58,7 +72,9 @@ class SACBioAE(SACALDA):
         return sum(m.weight.pow(2).sum() for m in self.decoder.modules()
                    if isinstance(m, nn.Linear))
 
-    def alda_loss(self, batch: Batch, z_new: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    def autoencoder_loss(self, batch: Batch, z_new: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """Summed BCE of the newest frame from the rectified latents, plus the activity and
+        weight energies."""
         c = self.config
         target = self.fast.images(self.reconstruction_target(batch))
         z = F.relu(z_new)

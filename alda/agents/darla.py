@@ -129,6 +129,11 @@ class DARLA(SAC):
     name = "darla"
     config_class = DARLAConfig
     config: DARLAConfig
+    conv_stacks = ("vae.encoder", "vae.decoder")
+    # Stage 1 of one beta-VAE update stands for the seed burst.
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16",
+                     "agent.vae_updates=1", "agent.vae_batch_size=4", "agent.latent_dim=4",
+                     "agent.vae_hidden=16")
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
                  config: DARLAConfig | None = None):
@@ -156,10 +161,11 @@ class DARLA(SAC):
 
     def vae_update(self, frames: torch.Tensor) -> dict[str, float]:
         """One beta-VAE step on uint8 frames (B, 3, H, W)."""
-        x = frames.to(self.device).float() / 255.0
-        mu, logvar = self.vae.posterior(x)
+        frames = frames.to(self.device)
+        mu, logvar = self.fast.encode(self.vae.encoder, frames).chunk(2, dim=-1)
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()  # reparameterised sample
-        loss, metrics = beta_vae_loss(x, self.vae.decoder(z), mu, logvar, self.config.beta)
+        loss, metrics = beta_vae_loss(self.fast.images(frames), self.fast.decode(
+            self.vae.decoder, z), mu, logvar, self.config.beta)
         self.vae_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.vae_optimizer.step()
@@ -177,14 +183,15 @@ class DARLA(SAC):
                      compiled: bool = True) -> torch.Tensor:
         """uint8 stacks (B, 3k, H, W) -> posterior means (B, k, latent_dim), oldest first."""
         b = obs.shape[0]
-        frames = obs.float().div(255.0).reshape(b * self.frames, 3, *obs.shape[-2:])
-        return self.vae.posterior(frames)[0].view(b, self.frames, -1)
+        frames = obs.reshape(b * self.frames, 3, *obs.shape[-2:])
+        mu = self.fast.encode(self.vae.encoder, frames, compiled).chunk(2, dim=-1)[0]
+        return mu.view(b, self.frames, -1)
 
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encode_stack(obs).flatten(1)
+        return self.encode_stack(obs, compiled=False).flatten(1)
 
     def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encode_stack(obs)
+        return self.encode_stack(obs, compiled=False)
 
     @torch.no_grad()
     def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
@@ -197,8 +204,8 @@ class DARLA(SAC):
         super().load_train_state({**state, "networks": networks})
 
     def embed(self, batch: Batch, role: str) -> torch.Tensor:
-        return self.embed_observation(batch.next_obs if role in ("next", "target")
-                                      else batch.obs)
+        obs = batch.next_obs if role in ("next", "target") else batch.obs
+        return self.encode_stack(obs).flatten(1)
 
 
 STAGE_ONE_PASSES = 64  # the paper-scale preset: 50,000 updates of 64 on 50,000 frames

@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Literal
 
 import torch
 
 from alda.agents.sac import SAC, SACConfig
 from alda.config import option
-from alda.fastpath import FastPath
 from alda.networks import Encoder, HistoryEncoder, fold_frames, unfold_latents
 from alda.replay import Batch
 
@@ -23,11 +21,6 @@ from alda.replay import Batch
 @dataclass
 class PixelSACConfig(SACConfig):
     num_latents: int = option(12, "encoder outputs per frame (as ALDA's latents)")
-    precision: Literal["fp32", "bf16", "auto"] = option(
-        "fp32", "encoder precision (bf16: bfloat16 autocast; auto: bf16 where the CPU or "
-        "GPU computes it natively, else fp32)")
-    compile: Literal["off", "default", "reduce-overhead"] = option(
-        "off", "torch.compile of the encoder in updates")
 
     def validate(self) -> None:
         super().validate()
@@ -39,6 +32,8 @@ class PixelSAC(SAC):
     name = "sac"
     config_class = PixelSACConfig
     config: PixelSACConfig
+    conv_stacks = ("encoder",)
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
                  config: PixelSACConfig | None = None):
@@ -48,7 +43,6 @@ class PixelSAC(SAC):
         if obs_shape[0] % 3:
             raise ValueError(f"obs_shape must be (3*frame_stack, H, W), got {obs_shape}")
         self.frame_stack = obs_shape[0] // 3
-        self.fast = FastPath(c.precision, c.compile)
         self.encoder = Encoder(c.num_latents, obs_shape[-1])
         self.history_encoder = HistoryEncoder(c.num_latents, self.frame_stack, c.embedding_size)
         # The critic trains the whole representation.

@@ -184,6 +184,11 @@ class RePo(Agent):
     name = "repo"
     config_class = RePoConfig
     config: RePoConfig
+    conv_stacks = ("encoder",)
+    # 64px (its unpadded encoder), short sequences, one update a step.
+    tiny_settings = ("agent.belief_size=16", "agent.state_size=4", "agent.hidden_size=16",
+                     "agent.batch_size=2", "agent.sequence_length=4", "agent.horizon=3",
+                     "agent.train_every=1", "agent.train_steps=1")
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
                  config: RePoConfig | None = None):
@@ -239,7 +244,8 @@ class RePo(Agent):
             self._filter = self.rssm.zeros(x.shape[0], self.action_dim, self.device)
         belief, state, action = self._filter
         belief = self.rssm.next_belief(belief, state, action)
-        post = self.rssm.posterior(belief, self.encoder(x[:, -3:]))
+        post = self.rssm.posterior(belief, self.fast.run(self.encoder, x[:, -3:],
+                                                         compiled=False))
         state = post.rsample() if sample else post.mean
         feature = torch.cat([belief, state], -1)
         if sample:
@@ -257,7 +263,7 @@ class RePo(Agent):
         stretch's start and at every reset frame."""
         frames = seq.frames.transpose(0, 1)  # (L, B, 3, H, W)
         length, b = frames.shape[:2]
-        embed = self.encoder(frames.flatten(0, 1)).view(length, b, -1)
+        embed = self.fast.run(self.encoder, frames.flatten(0, 1)).view(length, b, -1)
         is_first = seq.is_first.transpose(0, 1).float()[..., None]
         actions = seq.action.transpose(0, 1)
         belief, state, prev_action = self.rssm.zeros(b, self.action_dim, self.device)

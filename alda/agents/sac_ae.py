@@ -100,6 +100,8 @@ class SACAE(SAC):
     name = "sac_ae"
     config_class = SACAEConfig
     config: SACAEConfig
+    conv_stacks = ("encoder", "decoder")
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
                  config: SACAEConfig | None = None):
@@ -130,26 +132,30 @@ class SACAE(SAC):
         return {**self.sac_optimizers(), "encoder": self.encoder_optimizer,
                 "decoder": self.decoder_optimizer}
 
-    def conv_features(self, obs: torch.Tensor, target: bool = False) -> torch.Tensor:
+    def conv_features(self, obs: torch.Tensor, target: bool = False,
+                      compiled: bool = True) -> torch.Tensor:
         encoder = self.encoder_target if target else self.encoder
-        return encoder(obs.float() / 255.0)
+        # obs / 255 out of place, as the release: an in-place division keeps an acting
+        # observation's odd strides, and oneDNN then rounds the convolution differently.
+        return self.fast.run(encoder, obs.float() / 255.0, compiled)
 
-    def feature(self, obs: torch.Tensor, target: bool = False) -> torch.Tensor:
+    def feature(self, obs: torch.Tensor, target: bool = False,
+                compiled: bool = True) -> torch.Tensor:
         """The critic's 50-wide feature: what the decoder reconstructs from."""
         readout = self.critic_projection_target if target else self.critic_projection
-        return readout(self.conv_features(obs, target))
+        return readout(self.conv_features(obs, target, compiled))
 
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.conv_features(obs)
+        return self.conv_features(obs, compiled=False)
 
     def encode_stack(self, obs: torch.Tensor, target: bool = False,
                      compiled: bool = True) -> torch.Tensor:
         """uint8 stacks (B, 3k, H, W) -> the stack's latent, the critic's feature,
         (B, 1, feature_dim): what `alda analyze` scores against the state."""
-        return self.feature(obs, target)[:, None]
+        return self.feature(obs, target, compiled)[:, None]
 
     def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encode_stack(obs)
+        return self.encode_stack(obs, compiled=False)
 
     def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
         """The critic's features -> the newest frame: the decoder reconstructs the
@@ -172,7 +178,7 @@ class SACAE(SAC):
     def reconstruction_loss(self, batch: Batch) -> tuple[torch.Tensor, dict]:
         h = self.feature(batch.obs)
         target = dequantised_target(batch.obs)
-        mse = F.mse_loss(self.decoder(h), target)
+        mse = F.mse_loss(self.fast.decode(self.decoder, h), target)
         latent_l2 = (0.5 * h.pow(2).sum(1)).mean()
         loss = mse + self.config.latent_l2_weight * latent_l2
         return loss, {"ae_loss": loss, "reconstruction_mse": mse, "latent_l2": latent_l2}

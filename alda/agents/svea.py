@@ -89,6 +89,10 @@ class SVEA(SAC):
     name = "svea"
     config_class = SVEAConfig
     config: SVEAConfig
+    conv_stacks = ("cnn",)
+    # 32px frames fit 4 of its conv layers; conv needs no image folder.
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16",
+                     "agent.num_shared_layers=4", "agent.augmentation=conv")
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
                  config: SVEAConfig | None = None):
@@ -114,28 +118,32 @@ class SVEA(SAC):
         next_obs = random_shift(batch.next_obs, pad) if pad else batch.next_obs.float()
         return Views(obs, next_obs, self.augment(obs))
 
+    def features(self, obs: torch.Tensor, target: bool = False,
+                 compiled: bool = True) -> torch.Tensor:
+        """The shared CNN's features of stacks (uint8, or the float views of an update)."""
+        return self.fast.run(self.cnn_target if target else self.cnn, obs, compiled)
+
     def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.cnn(obs)
+        return self.features(obs, compiled=False)
 
     def encode_stack(self, obs: torch.Tensor, target: bool = False,
                      compiled: bool = True) -> torch.Tensor:
         """uint8 stacks (B, 3k, H, W) -> the stack's latent, (B, 1, feature_dim): the
         critic's projection of the shared CNN's features, the compact code of SVEA's
         encoder (Hansen et al. 2021), which `alda analyze` scores against the state."""
-        cnn = self.cnn_target if target else self.cnn
         projection = self.critic_projection_target if target else self.critic_projection
-        return projection(cnn(obs))[:, None]
+        return projection(self.features(obs, target, compiled))[:, None]
 
     def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encode_stack(obs)
+        return self.encode_stack(obs, compiled=False)
 
     def embed(self, views: Views, role: str) -> torch.Tensor:
         if role == "target":
-            return self.cnn_target(views.next_obs)
+            return self.features(views.next_obs, target=True)
         if role == "actor":  # the core detaches it
             with torch.no_grad():
-                return self.cnn(views.obs)
-        return self.cnn(views.next_obs if role == "next" else views.obs)
+                return self.features(views.obs)
+        return self.features(views.next_obs if role == "next" else views.obs)
 
     def representation_targets(self) -> list[tuple[nn.Module, nn.Module]]:
         return [(self.cnn, self.cnn_target)]
@@ -151,7 +159,8 @@ class SVEA(SAC):
         if views.augmented is None:  # no augmented view: it is the clean one
             loss = (c.svea_alpha + c.svea_beta) * clean
             return loss, {"critic_loss": loss, "critic_loss_clean": clean, **stats}
-        a1, a2 = self.critic(self.critic_projection(self.cnn(views.augmented)), batch.action)
+        a1, a2 = self.critic(self.critic_projection(self.features(views.augmented)),
+                             batch.action)
         augmented = F.mse_loss(a1, target_q) + F.mse_loss(a2, target_q)
         loss = c.svea_alpha * clean + c.svea_beta * augmented
         return loss, {"critic_loss": loss, "critic_loss_clean": clean,

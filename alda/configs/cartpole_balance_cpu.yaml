@@ -42,6 +42,6 @@ train:
   log_every: 250
   seed: 1
   time_limit_min: 114
-agent:
+speed:
   precision: auto
   compile: default

@@ -26,5 +26,5 @@ train:
   log_every: 250
   seed: 1
   time_limit_min: 112
-agent:
+speed:
   precision: auto  # bf16 where the CPU has it natively (as the Xeon of these runs), else fp32
