@@ -247,7 +247,7 @@ class RunCheckpoints:
             raise AldaError(f"train.steps={tr.cfg.train.steps} is below the step this run "
                             f"has reached ({step}, {path.name}); a run is extended, never "
                             f"shortened: give train.steps >= {step}")
-        recorded_changes = record_resume(tr.run_dir, tr.cfg, step)
+        recorded_changes = record_resume(tr.run_dir, tr.cfg, step, normalized_config)
         if recorded_changes and not tr.quiet:
             print("alda: resuming with " + ", ".join(
                 f"{k}={b!r} (was {a!r})" for k, (a, b) in recorded_changes.items())

@@ -12,6 +12,7 @@ import socket
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -206,7 +207,7 @@ def flatten(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in config.items():
         full = f"{prefix}.{key}" if prefix else str(key)
-        if isinstance(value, dict) and key in ("env", "train", "agent"):
+        if isinstance(value, dict) and key in ("env", "train", "speed", "agent"):
             out.update(flatten(value, full))
         else:
             out[full] = value
@@ -219,11 +220,15 @@ def changed_keys(old: dict[str, Any], new: dict[str, Any]) -> dict[str, tuple[An
     return {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
 
 
-def record_resume(run_dir: Path, cfg: Config, step: int) -> dict[str, tuple[Any, Any]]:
+def record_resume(run_dir: Path, cfg: Config, step: int,
+                  normalize: Callable[[dict[str, Any]], dict[str, Any]] = dict
+                  ) -> dict[str, tuple[Any, Any]]:
     """Save a config that --resume changed (the old config.yaml kept beside it as
     config.before-resume-STAMP.yaml) and add the change to meta.json's `resumes`; returns
-    the changed keys (nothing is written when there are none)."""
-    changes = changed_keys(read_run_config(run_dir), to_dict(cfg))
+    the changed keys (nothing is written when there are none). `normalize` maps both
+    configs to one layout with defaults filled in (alda.checkpointing.normalized_config),
+    so that an older layout of the same settings is no change."""
+    changes = changed_keys(normalize(read_run_config(run_dir)), normalize(to_dict(cfg)))
     if not changes:
         return {}
     stamp = time.strftime("%Y%m%d-%H%M%S")

@@ -13,11 +13,11 @@
 # distracting_cs every 4,000; color_easy, video_easy and video_hard at 0 and 16,000.
 # Each agent's method hyperparameters come from its own preset (their sources are there).
 #
+# Every agent computes its conv stacks by one rule, the `speed` section: precision auto
+# (bf16 where the CPU has native bf16 instructions, else fp32) and torch.compile (same
+# mathematics, tested per agent; meta.json records the precision each run took).
+#
 # Per agent:
-# - alda, sac, qlae: precision auto (bf16 where the CPU has native bf16 instructions,
-#   else fp32) and torch.compile, their speed switches; meta.json records the precision.
-# - sac_ae, svea, darla, repo: fp32 eager: the study started (at commit 2e3a7ee) before
-#   they had the speed switches, and it keeps one setting per agent across its runs.
 # - svea: agent.augmentation=conv (random convolution): no image set is available here
 #   that is not drawn from the evaluation suites, so these runs are "SVEA (conv)", not
 #   the paper's Places365 overlay.
@@ -58,10 +58,9 @@ settings:
   train.log_every: 250
   train.time_limit_min: 0
   train.analysis_frames: 0  # alda analyze runs on the final checkpoints afterwards
+  speed.precision: auto
+  speed.compile: default
 agent_settings:
-  alda: {speed.precision: auto, speed.compile: default}
-  sac: {speed.precision: auto, speed.compile: default}
-  qlae: {speed.precision: auto, speed.compile: default}
   svea: {agent.augmentation: conv}
   darla: {train.seed_steps: 1600}
 budget:

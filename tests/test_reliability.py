@@ -144,6 +144,28 @@ def test_a_lower_learning_rate_on_resume_is_applied_and_recorded(finished_run, c
     assert loaded.config.agent["critic_lr"] == pytest.approx(3e-4)
 
 
+def test_a_run_of_the_layout_before_the_speed_section_resumes_and_may_change_precision(
+        finished_run, capsys):
+    import yaml
+
+    # config.yaml as a run written when the speed switches were agent keys holds it.
+    cfg = yaml.safe_load((finished_run / "config.yaml").read_text())
+    cfg["agent"].update(cfg.pop("speed"))
+    (finished_run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert main(["train", "--resume", str(finished_run), "train.steps=80",
+                 "speed.precision=bf16"]) == 0
+    assert "speed.precision='bf16' (was 'fp32')" in capsys.readouterr().out
+    meta = json.loads((finished_run / "meta.json").read_text())
+    assert meta["resumes"][0]["changed"]["speed.precision"] == {"before": "fp32",
+                                                                "after": "bf16"}
+    assert yaml.safe_load((finished_run / "config.yaml").read_text())["speed"][
+        "precision"] == "bf16"
+    # What would change the computation's layout is not a resume's to change.
+    assert main(["train", "--resume", str(finished_run), "train.steps=90",
+                 "speed.channels_last_layers=[encoder.convs.0]"]) == 2
+    assert "speed.channels_last_layers cannot change on --resume" in capsys.readouterr().err
+
+
 def test_a_budget_below_the_step_reached_is_refused_and_config_kept(finished_run, capsys):
     before = (finished_run / "config.yaml").read_text()
     assert main(["train", "--resume", str(finished_run), "train.steps=20"]) == 2

@@ -162,6 +162,23 @@ def test_a_run_of_another_config_at_a_grid_points_path_is_a_mismatch(tmp_path):
     assert config_mismatch(tmp_path / "root" / "nothing-here", spec.config) == []
 
 
+def test_a_run_written_before_the_speed_section_is_its_grid_points_run(tmp_path):
+    spec = load_sweep(write(tmp_path, BASE + "budget:\n  steps: 50\n")).runs[0]
+    assert "speed" in spec.config  # the grid point as config.yaml holds it now
+    # The same run, as a run of the older layout recorded it: the speed keys under agent.
+    speed = spec.config["speed"]
+    old = {k: v for k, v in spec.config.items() if k != "speed"}
+    old["agent"] = {**spec.config["agent"], **speed}
+    run = tmp_path / "root" / spec.name
+    _place_run(run, old)
+    assert config_mismatch(run, spec.config) == []
+    # ... and a real difference inside it is still one.
+    old["agent"]["channels_last_layers"] = ["encoder.convs.0"]
+    (run / "config.yaml").write_text(yaml.safe_dump(old, sort_keys=False))
+    assert config_mismatch(run, spec.config) == [
+        ("speed.channels_last_layers", ["encoder.convs.0"], [])]
+
+
 def test_the_task_leaves_a_mismatched_run_untouched(tmp_path):
     spec = load_sweep(write(tmp_path, BASE + "budget:\n  steps: 50\n")).runs[0]
     root = tmp_path / "root"
