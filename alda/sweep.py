@@ -44,7 +44,6 @@ from typing import Any
 import yaml
 
 from alda.agents import import_agent_modules
-from alda.config import Config
 from alda.errors import AldaError
 from alda.lease import Lease
 from alda.rundir import flatten, resume_overridable
@@ -415,8 +414,12 @@ def config_differences(recorded: dict[str, Any], expected: dict[str, Any]
     change (alda.rundir.resume_overridable, what `alda train --resume` accepts:
     RESUME_OVERRIDABLE such as train.steps, train.threads and train.device, and the agent's
     learning rates). A key one side lacks has the value ABSENT there."""
-    try:  # a run of the layout before the speed section: its speed keys under agent
-        recorded = Config.upgrade(recorded)
+    from alda.checkpointing import normalized_config
+
+    # Both in one layout with every default filled in: a run of an older layout (its speed
+    # keys under agent, a removed key at its old value) is its grid point's run.
+    try:
+        recorded, expected = normalized_config(recorded), normalized_config(expected)
     except AldaError as exc:
         return [("config.yaml", str(exc), ABSENT)]
     have, want = flatten(recorded), flatten(expected)

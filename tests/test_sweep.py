@@ -168,7 +168,7 @@ def test_a_run_written_before_the_speed_section_is_its_grid_points_run(tmp_path)
     # The same run, as a run of the older layout recorded it: the speed keys under agent.
     speed = spec.config["speed"]
     old = {k: v for k, v in spec.config.items() if k != "speed"}
-    old["agent"] = {**spec.config["agent"], **speed}
+    old["agent"] = {**spec.config["agent"], **speed, "reuse_encoder_pass": True}  # removed
     run = tmp_path / "root" / spec.name
     _place_run(run, old)
     assert config_mismatch(run, spec.config) == []
