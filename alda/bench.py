@@ -56,14 +56,17 @@ def build_variant(agent_name: str, variant: dict[str, Any], action_dim: int) -> 
     return cls(OBS, action_dim, cfg).use_speed(speed)
 
 
-def _filled_replay(action_dim: int, n: int = 2000, seed: int = 0) -> ReplayBuffer:
+def _filled_replay(action_dim: int, n: int = 2000, seed: int = 0, side: int = 64
+                   ) -> ReplayBuffer:
+    """A replay of `n` transitions of random side x side frames, episodes of 250."""
     rng = np.random.default_rng(seed)
-    buf = ReplayBuffer(n + 10, (3, 64, 64), action_dim, 3, seed=seed)
+    obs = (9, side, side)
+    buf = ReplayBuffer(n + 10, (3, side, side), action_dim, 3, seed=seed)
     for i in range(n):
         if i % 250 == 0:
-            buf.add_first(rng.integers(0, 256, OBS, dtype=np.uint8))
+            buf.add_first(rng.integers(0, 256, obs, dtype=np.uint8))
         buf.add(rng.uniform(-1, 1, action_dim), 0.0,
-                rng.integers(0, 256, OBS, dtype=np.uint8), False)
+                rng.integers(0, 256, obs, dtype=np.uint8), False)
     return buf
 
 

@@ -27,15 +27,16 @@ import numpy as np
 import torch
 
 from alda import rng
-from alda.agents import agent_origin, config_classes, ensure_from_record
+from alda.agents import agent_origin, ensure_from_record
 from alda.checkpoint import CheckpointDir
-from alda.config import Config, build_dataclass, to_dict
+from alda.config import to_dict
 from alda.divergence import check_parameters
 from alda.errors import AldaError
 from alda.replay_store import ReplayStore, read_manifest, write_manifest
 from alda.rundir import (
     changed_keys,
     check_disk,
+    normalized_config,
     read_metadata,
     record_resume,
     resume_overridable,
@@ -43,16 +44,6 @@ from alda.rundir import (
 
 if TYPE_CHECKING:
     from alda.train import Trainer, TrainLog
-
-
-def normalized_config(data: dict[str, Any]) -> dict[str, Any]:
-    """A recorded config with every default filled in (the agent's too), so configs
-    written by older versions compare equal where they mean the same run."""
-    cfg = build_dataclass(Config, data)
-    cls = config_classes().get(cfg.agent_name)
-    if cls is not None:
-        cfg.agent = to_dict(build_dataclass(cls, cfg.agent, prefix="agent"))
-    return to_dict(cfg)
 
 
 class RunCheckpoints:
@@ -247,7 +238,7 @@ class RunCheckpoints:
             raise AldaError(f"train.steps={tr.cfg.train.steps} is below the step this run "
                             f"has reached ({step}, {path.name}); a run is extended, never "
                             f"shortened: give train.steps >= {step}")
-        recorded_changes = record_resume(tr.run_dir, tr.cfg, step, normalized_config)
+        recorded_changes = record_resume(tr.run_dir, tr.cfg, step)
         if recorded_changes and not tr.quiet:
             print("alda: resuming with " + ", ".join(
                 f"{k}={b!r} (was {a!r})" for k, (a, b) in recorded_changes.items())

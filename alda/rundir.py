@@ -12,7 +12,6 @@ import socket
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ import torch
 import yaml
 
 from alda import __version__
+from alda.agents import config_classes
 from alda.config import Config, build_dataclass, parse_overrides, set_dotted, to_dict
 from alda.errors import AldaError
 from alda.lease import Lease, describe_holder
@@ -214,21 +214,29 @@ def flatten(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def normalized_config(data: dict[str, Any]) -> dict[str, Any]:
+    """A recorded config with every default filled in (the agent's too), so configs
+    written by older versions compare equal where they mean the same run."""
+    cfg = build_dataclass(Config, data)
+    cls = config_classes().get(cfg.agent_name)
+    if cls is not None:
+        cfg.agent = to_dict(build_dataclass(cls, cfg.agent, prefix="agent"))
+    return to_dict(cfg)
+
+
 def changed_keys(old: dict[str, Any], new: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
     """{key: (old, new)} where two flattened configs differ."""
     a, b = flatten(old), flatten(new)
     return {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
 
 
-def record_resume(run_dir: Path, cfg: Config, step: int,
-                  normalize: Callable[[dict[str, Any]], dict[str, Any]] = dict
-                  ) -> dict[str, tuple[Any, Any]]:
+def record_resume(run_dir: Path, cfg: Config, step: int) -> dict[str, tuple[Any, Any]]:
     """Save a config that --resume changed (the old config.yaml kept beside it as
     config.before-resume-STAMP.yaml) and add the change to meta.json's `resumes`; returns
-    the changed keys (nothing is written when there are none). `normalize` maps both
-    configs to one layout with defaults filled in (alda.checkpointing.normalized_config),
-    so that an older layout of the same settings is no change."""
-    changes = changed_keys(normalize(read_run_config(run_dir)), normalize(to_dict(cfg)))
+    the changed keys (nothing is written when there are none). Both configs are compared
+    normalised, so that an older layout of the same settings is no change."""
+    changes = changed_keys(normalized_config(read_run_config(run_dir)),
+                           normalized_config(to_dict(cfg)))
     if not changes:
         return {}
     stamp = time.strftime("%Y%m%d-%H%M%S")

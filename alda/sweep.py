@@ -46,7 +46,7 @@ import yaml
 from alda.agents import import_agent_modules
 from alda.errors import AldaError
 from alda.lease import Lease
-from alda.rundir import flatten, resume_overridable
+from alda.rundir import flatten, normalized_config, resume_overridable
 
 SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings",
               "agent_settings", "resources", "budget", "max_retries", "imports")
@@ -414,8 +414,6 @@ def config_differences(recorded: dict[str, Any], expected: dict[str, Any]
     change (alda.rundir.resume_overridable, what `alda train --resume` accepts:
     RESUME_OVERRIDABLE such as train.steps, train.threads and train.device, and the agent's
     learning rates). A key one side lacks has the value ABSENT there."""
-    from alda.checkpointing import normalized_config
-
     # Both in one layout with every default filled in: a run of an older layout (its speed
     # keys under agent, a removed key at its old value) is its grid point's run.
     try:

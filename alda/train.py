@@ -32,7 +32,7 @@ import torch
 
 from alda.agents import agent_class, agent_origin, config_classes, make
 from alda.agents.base import Agent
-from alda.checkpointing import RunCheckpoints, normalized_config
+from alda.checkpointing import RunCheckpoints
 from alda.config import Config, replay_capacity
 from alda.config import make_config as _make_config
 from alda.divergence import DivergenceError, check_metrics
@@ -53,6 +53,7 @@ from alda.replay import ReplayBuffer
 from alda.rundir import (
     config_from_run,
     lock_run_dir,
+    normalized_config,
     prepare_run_dir,
     require_run_dir,
     write_metadata,

@@ -14,7 +14,7 @@ from alda.agents import AGENTS, load_agent, make
 from alda.analysis import analyze
 from alda.envs import make_env
 from alda.errors import AldaError
-from alda.replay import Batch, ReplayBuffer
+from alda.replay import Batch
 from alda.train import Trainer, make_config
 
 OBS = (9, 64, 64)
@@ -358,14 +358,9 @@ def tiny_pair(name: str, speed: dict) -> tuple:
 
 def tiny_batches(agent, n: int = 2) -> list:
     """Batches of random frames of the kind the agent samples (transitions or sequences)."""
-    side = agent.obs_shape[-1]
-    rng = np.random.default_rng(0)
-    buf = ReplayBuffer(200, (3, side, side), 2, 3, seed=0)
-    for i in range(150):
-        if i % 50 == 0:
-            buf.add_first(rng.integers(0, 256, (9, side, side), dtype=np.uint8))
-        buf.add(rng.uniform(-1, 1, 2), float(rng.uniform()),
-                rng.integers(0, 256, (9, side, side), dtype=np.uint8), False)
+    from alda.bench import _filled_replay
+
+    buf = _filled_replay(agent.action_dim, n=150, side=agent.obs_shape[-1])
     c = agent.config
     if hasattr(c, "sequence_length"):
         return [buf.sample_sequences(c.batch_size, c.sequence_length) for _ in range(n)]

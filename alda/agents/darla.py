@@ -54,8 +54,8 @@ class FrameDecoder(nn.Module):
 
 
 class BetaVAE(nn.Module):
-    """A frame (3, H, W) in [0, 1] -> posterior mean and log-variance (latent_dim each);
-    `decoder`: a latent -> the frame's Bernoulli logits."""
+    """`encoder`: a frame (3, H, W) in [0, 1] -> posterior mean and log-variance
+    (latent_dim each, concatenated); `decoder`: a latent -> the frame's Bernoulli logits."""
 
     def __init__(self, image_size: int = 64, latent_dim: int = 32, hidden: int = 256):
         super().__init__()
@@ -70,10 +70,6 @@ class BetaVAE(nn.Module):
             nn.Flatten(), nn.Linear(64 * side ** 2, hidden), nn.ReLU(),
             nn.Linear(hidden, 2 * latent_dim))
         self.decoder = FrameDecoder(side, latent_dim, hidden)
-
-    def posterior(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu, logvar = self.encoder(x).chunk(2, dim=-1)
-        return mu, logvar
 
 
 def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -161,11 +157,11 @@ class DARLA(SAC):
 
     def vae_update(self, frames: torch.Tensor) -> dict[str, float]:
         """One beta-VAE step on uint8 frames (B, 3, H, W)."""
-        frames = frames.to(self.device)
-        mu, logvar = self.fast.encode(self.vae.encoder, frames).chunk(2, dim=-1)
+        x = self.fast.images(frames.to(self.device))
+        mu, logvar = self.fast.run(self.vae.encoder, x).chunk(2, dim=-1)
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()  # reparameterised sample
-        loss, metrics = beta_vae_loss(self.fast.images(frames), self.fast.decode(
-            self.vae.decoder, z), mu, logvar, self.config.beta)
+        loss, metrics = beta_vae_loss(x, self.fast.decode(self.vae.decoder, z), mu, logvar,
+                                      self.config.beta)
         self.vae_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.vae_optimizer.step()
