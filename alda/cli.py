@@ -173,17 +173,17 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from alda.sweep import load_sweep, run_sweep
+    from alda.sweep import load_sweep, run_sweep, select_runs
 
     if args.check:
-        sweep = load_sweep(args.sweep_file, args.imports)
+        sweep = select_runs(load_sweep(args.sweep_file, args.imports), args.only)
         print(f"sweep {sweep.name}: {len(sweep.runs)} runs, each {sweep.cpus:g} CPUs and "
               f"{sweep.gpus:g} GPUs, up to {sweep.max_retries} retries")
         for r in sweep.runs:
             print(f"  {r.name}: {r.preset} {' '.join(r.overrides)}")
         return 0
     return run_sweep(args.sweep_file, args.out, args.address, args.refresh,
-                     report=not args.no_report, imports=args.imports)
+                     report=not args.no_report, imports=args.imports, only=args.only)
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -322,6 +322,10 @@ def _add_sweep_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-report", action="store_true", help="skip the report at the end")
     p.add_argument("--check", action="store_true",
                    help="validate the sweep file and list its runs; start nothing")
+    p.add_argument("--only", action="append", default=[], metavar="GLOB",
+                   help="run only the grid points whose names match (shell glob, e.g. "
+                   "'*__alda__*'; repeatable): one sweep split between machines or "
+                   "sessions into the same --out")
     p.set_defaults(func=_sweep)
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import fnmatch
 import hashlib
 import itertools
 import json
@@ -37,7 +38,7 @@ import re
 import shutil
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -166,6 +167,23 @@ def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> S
     _validate_runs(runs, points, labels)
     return Sweep(str(data.get("name", path.stem)), runs, cpus, gpus, max_retries, text,
                  imports=modules)
+
+
+def select_runs(sweep: Sweep, patterns: list[str] | tuple[str, ...]) -> Sweep:
+    """The sweep cut down to the grid points whose names match one of `patterns` (shell
+    globs, e.g. `*__alda__*`), in the file's order: a long sweep split between machines or
+    sessions, each running its part into the same root. No patterns: the whole sweep. A
+    pattern that matches no run is one error listing the run names."""
+    if not patterns:
+        return sweep
+    names = [r.name for r in sweep.runs]
+    for pattern in patterns:
+        if not fnmatch.filter(names, pattern):
+            raise AldaError(f"--only {pattern!r} matches none of the sweep's {len(names)} "
+                            f"runs; accepted: shell globs over the run names "
+                            f"({', '.join(names)})")
+    kept = [r for r in sweep.runs if any(fnmatch.fnmatchcase(r.name, p) for p in patterns)]
+    return replace(sweep, runs=kept)
 
 
 def _read_sweep_file(path: Path) -> tuple[str, dict[Any, Any]]:
@@ -632,15 +650,18 @@ def progress_table(root: Path, sweep: Sweep, status: dict[str, Status]) -> str:
 # -------------------------------------------------------------------------------- driver
 def run_sweep(path: str | Path, root: str | Path, address: str | None = None,
               refresh_s: float = 30.0, report: bool = True,
-              imports: list[str] | tuple[str, ...] = ()) -> int:
-    """Validate, then run every unfinished grid point on Ray; 0 when all are done, 1 when
-    some failed or could not be adopted (a run of another config at its path)."""
+              imports: list[str] | tuple[str, ...] = (),
+              only: list[str] | tuple[str, ...] = ()) -> int:
+    """Validate, then run every unfinished grid point on Ray (those `only` selects, see
+    select_runs); 0 when all are done, 1 when some failed or could not be adopted (a run
+    of another config at its path)."""
     if isinstance(refresh_s, bool) or not isinstance(refresh_s, (int, float)) or \
             not math.isfinite(refresh_s) or refresh_s <= 0:
         raise AldaError(f"--refresh must be a number of seconds > 0, got {refresh_s}")
     sweep = load_sweep(path, imports)
     root = Path(root)
-    check_root(root, sweep)
+    check_root(root, sweep)  # the whole file, so every part of a split sweep is one sweep
+    sweep = select_runs(sweep, only)
     if address is None:
         check_resources(sweep, local_resources())
     try:

@@ -28,6 +28,7 @@ from alda.sweep import (
     load_sweep,
     run_state,
     run_sweep,
+    select_runs,
 )
 
 SMOKE = Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml"
@@ -443,3 +444,25 @@ def test_a_run_that_keeps_failing_is_retried_then_reported_and_the_others_finish
     assert "train.device=cuda but CUDA is not available" in out.stdout  # its last log lines
     assert "sweep smoke: 1 done, 1 failed" in out.stdout
     assert run_state(tmp_path / "root" / "cartpole-balance__alda__seed1__device=cpu") == "done"
+
+
+def test_only_selects_grid_points_by_name_and_a_stray_pattern_is_one_error(tmp_path, capsys):
+    path = write(tmp_path, "tasks: [cartpole-balance]\nagents: [alda, sac]\nseeds: [1, 2]\n")
+    sweep = load_sweep(path)
+    assert [r.name for r in select_runs(sweep, ["*__sac__*", "*alda__seed2"]).runs] == [
+        "cartpole-balance__alda__seed2", "cartpole-balance__sac__seed1",
+        "cartpole-balance__sac__seed2"]  # the file's order, not the patterns'
+    assert select_runs(sweep, []) is sweep
+    kept = select_runs(sweep, ["*seed1"])
+    assert kept.digest == sweep.digest  # still the same sweep: one root takes every part
+    with pytest.raises(AldaError, match=r"--only '\*__ppo__\*' matches none of the "
+                       r"sweep's 4 runs.*cartpole-balance__alda__seed1"):
+        select_runs(sweep, ["*__ppo__*"])
+    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "out"), "--check",
+                     "--only", "*__alda__*"]) == 0
+    listed = [line.split(":")[0].strip() for line in capsys.readouterr().out.splitlines()[1:]]
+    assert listed == ["cartpole-balance__alda__seed1", "cartpole-balance__alda__seed2"]
+    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "out"),
+                     "--only", "*__ppo__*"]) == 2
+    assert "matches none" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # nothing started, nothing written
