@@ -1,23 +1,36 @@
 """Gather the comparison sweep's finished runs into the results folder: each run's files
 (train.csv, eval.csv, config.yaml, meta.json, summary.json, curves.png, and the sweep's
-console log of it), `alda report` over all of them, and `alda analyze` of each run's
-final checkpoint.
+console log of it), `alda analyze` of each run's final checkpoint, its final checkpoint on
+the benchmark's own data where given (--colors, --videos: official_eval.csv), and
+`alda report` over every run the results folder holds, collected now or before.
 
     MUJOCO_GL=egl .venv/bin/python scripts/collect_comparison.py \\
-        runs/comparison_cartpole docs/results/comparison_cartpole --frames 1000
+        runs/comparison_cartpole docs/results/comparison_cartpole --frames 1000 \\
+        --colors /data/dmcgb --videos /data/dmcgb/video_hard
 
 A run without summary.json (not finished) is listed and left out. Runs whose files are
-already collected are copied again (the sweep's files are the source); an analysis
-already written is kept unless --reanalyze.
+already collected are copied again (the sweep's files are the source); an analysis or
+official evaluation already written is kept unless --reanalyze. A sweep split between
+sessions or machines (`alda sweep --only`) is collected part by part into one folder.
+
+Why the official evaluation is separate: the sweep's in-run evaluations use the project's
+own colour presets and procedural videos (no dataset needed, so anyone can rerun it);
+the DMC-GB presets (color_easy.json, color_hard.json) and video_hard's mp4 files are the
+benchmark's, and the paper's numbers are on those.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import os
 import shutil
 import subprocess
 import sys
+from collections import defaultdict
 from pathlib import Path
+
+import yaml
 
 FILES = ("train.csv", "eval.csv", "pretrain.csv", "config.yaml", "meta.json",
          "summary.json", "curves.png")
@@ -35,14 +48,99 @@ def final_checkpoint(run: Path) -> Path:
     return sorted((run / "checkpoints").glob("step_*.pt"))[-1]
 
 
+OFFICIAL = (("color_hard", "colors"), ("color_easy", "colors"), ("video_hard", "videos"))
+COLUMNS = ("step", "suite", "data", "return_mean", "return_std", "episodes", "returns")
+
+
+def data_label(path: Path, suite: str) -> str:
+    """Which data a row used, without this machine's paths: the presets file's name, or
+    the video folder's name and how many mp4 files it holds."""
+    if suite.startswith("color"):
+        if path.is_dir():
+            return next(p.name for ext in (".json", ".pt")
+                        if (p := path / f"{suite}{ext}").is_file())
+        return path.name
+    return f"{path.name}/ ({len(list(path.glob('*.mp4')))} mp4)"
+
+
+def official_eval(run: Path, dest: Path, colors: Path | None, videos: Path | None) -> None:
+    """The final checkpoint on the suites the given data makes official, with the run's
+    own evaluation protocol (its seed's episodes, its episode count, the mean action), into
+    dest/official_eval.csv."""
+    import numpy as np
+
+    from alda.agents import load_agent
+    from alda.evaluate import Evaluator, eval_seed, run_episodes
+
+    data = {"colors": colors, "videos": videos}
+    loaded = load_agent(final_checkpoint(run), "cpu")
+    cfg = loaded.config
+    rows = []
+    for suite, kind in OFFICIAL:
+        if data[kind] is None:
+            continue
+        setattr(cfg.env, kind, str(data[kind]))
+        evaluator = Evaluator(cfg.env, [suite], cfg.train.seed)
+        try:
+            returns = run_episodes(loaded.agent, evaluator.env(suite),
+                                   cfg.train.eval_episodes or 10, eval_seed(cfg.train.seed))
+        finally:
+            evaluator.close()
+        rows.append({"step": loaded.step, "suite": suite, "data": data_label(data[kind], suite),
+                     "return_mean": round(float(np.mean(returns)), 3),
+                     "return_std": round(float(np.std(returns)), 3),
+                     "episodes": len(returns),
+                     "returns": " ".join(f"{r:.1f}" for r in returns)})
+        print(f"{run.name} / {suite} on {rows[-1]['data']}: {rows[-1]['return_mean']:.1f}",
+              flush=True)
+    with open(dest / "official_eval.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def official_table(out: Path) -> None:
+    """out/official_eval.md: per agent and suite, every collected run's official return
+    at its final step, their centre and interval as alda report computes them, and n."""
+    from alda.report import interval
+
+    values: dict[tuple[str, str], list[tuple[int, float]]] = defaultdict(list)
+    for path in sorted(out.glob("*/official_eval.csv")):
+        config = yaml.safe_load((path.parent / "config.yaml").read_text())
+        with open(path, newline="") as f:
+            for row in csv.DictReader(f):
+                values[(config["agent_name"], row["suite"])].append(
+                    (int(config["train"]["seed"]), float(row["return_mean"])))
+    if not values:
+        return
+    lines = ["# Final checkpoints on the benchmark's own data", "",
+             "Each run's final checkpoint, evaluated by scripts/collect_comparison.py with "
+             "the DMC-GB colour presets (color_easy, color_hard) and video_hard's mp4 "
+             "files, 10 episodes with the mean action and the run's own evaluation seeds. "
+             "Centre and interval as in report.md (mean and 95% t-interval for 2-4 runs).",
+             "", "| agent | suite | n | centre [95% interval] | per seed |",
+             "|---|---|---|---|---|"]
+    for (agent, suite), seeds in sorted(values.items()):
+        seeds.sort()
+        centre, lo, hi, label = interval([v for _, v in seeds])
+        shown = f"{centre:.1f}" + (f" [{lo:.1f}, {hi:.1f}]" if len(seeds) > 1 else "")
+        per_seed = ", ".join(f"s{s} {v:.1f}" for s, v in seeds)
+        lines.append(f"| {agent} | {suite} | {len(seeds)} | {shown} | {per_seed} |")
+    (out / "official_eval.md").write_text("\n".join(lines) + "\n")
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("root", type=Path, help="the sweep's --out folder")
     p.add_argument("out", type=Path, help="results folder")
     p.add_argument("--frames", type=int, default=1000, help="frames alda analyze reads")
     p.add_argument("--no-analyze", action="store_true", help="copy and report only")
-    p.add_argument("--reanalyze", action="store_true", help="analyze again where done")
+    p.add_argument("--reanalyze", action="store_true", help="analyze and evaluate on the "
+                   "official data again where done")
+    p.add_argument("--colors", type=Path, help="DMC-GB colour presets folder (or file)")
+    p.add_argument("--videos", type=Path, help="video_hard's mp4 folder")
     args = p.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
     runs = sorted(r for r in args.root.iterdir() if (r / "config.yaml").is_file())
     done = [r for r in runs if (r / "summary.json").is_file()]
     for r in sorted(set(runs) - set(done)):
@@ -60,10 +158,15 @@ def main() -> int:
         if not args.no_analyze and (args.reanalyze or not analysis.is_dir()):
             alda("analyze", str(final_checkpoint(run)), "--out", str(analysis),
                  "--frames", str(args.frames))
-    if done:
-        alda("report", *map(str, (args.out / r.name for r in done)),
-             "--out", str(args.out / "report"))
-    print(f"{len(done)} of {len(runs)} runs collected into {args.out}")
+        official = dest / "official_eval.csv"
+        if (args.colors or args.videos) and (args.reanalyze or not official.is_file()):
+            official_eval(run, dest, args.colors, args.videos)
+    collected = sorted(r for r in args.out.glob("*") if (r / "summary.json").is_file())
+    if collected:
+        alda("report", *map(str, collected), "--out", str(args.out / "report"))
+    official_table(args.out)
+    print(f"{len(done)} of {len(runs)} runs collected into {args.out} ({len(collected)} "
+          "there in all)")
     return 0
 
 
