@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 import platform
 import shutil
 import socket
+import subprocess
 import sys
 import tempfile
 import time
@@ -48,6 +50,32 @@ def versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[dist] = "missing"
     return out
+
+
+def code_version() -> dict[str, Any]:
+    """The git commit of the alda code this process runs, and whether its tracked files
+    differ from that commit (a run's results belong to a commit, not a version number);
+    {"commit": None, ...} with the reason where the code is not in a git checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], check=True,
+                                capture_output=True, text=True, timeout=10).stdout.strip()
+        status = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
+                                 "--untracked-files=no"], check=True, capture_output=True,
+                                text=True, timeout=10).stdout
+    except (OSError, subprocess.SubprocessError) as exc:
+        why = "git not found" if isinstance(exc, FileNotFoundError) else \
+            "not in a git checkout (an installed package)"
+        return {"commit": None, "dirty": None, "why": why}
+    return {"commit": commit, "dirty": bool(status.strip())}
+
+
+# What started this process, where sys.argv does not say it (a sweep's Ray worker).
+COMMAND_ENV = "ALDA_COMMAND"
+
+
+def command_line() -> str:
+    return os.environ.get(COMMAND_ENV) or " ".join(sys.argv)
 
 
 RUN_LOCK = "run.lock"
@@ -111,8 +139,10 @@ def require_run_dir(run_dir: Path) -> None:
 
 def write_metadata(run_dir: Path, cfg: Config, device: torch.device,
                    extra: dict[str, Any] | None = None) -> None:
-    """config.yaml (resolved) and meta.json (command, versions, seed, machine)."""
-    meta = {"command": " ".join(sys.argv), "seed": cfg.train.seed, "versions": versions(),
+    """config.yaml (resolved) and meta.json (command, code commit, versions, seed,
+    machine)."""
+    meta = {"command": command_line(), "code": code_version(), "seed": cfg.train.seed,
+            "versions": versions(),
             "host": socket.gethostname(), "cpu": cpu_model(),
             "cores": torch.get_num_threads(), "device": str(device),
             "cuda": torch.cuda.get_device_name() if device.type == "cuda" else None,
@@ -246,7 +276,7 @@ def record_resume(run_dir: Path, cfg: Config, step: int) -> dict[str, tuple[Any,
     meta = read_metadata(run_dir)
     meta.setdefault("resumes", []).append({
         "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "step": step,
-        "command": " ".join(sys.argv),
+        "command": command_line(), "code": code_version(),
         "changed": {k: {"before": a, "after": b} for k, (a, b) in changes.items()}})
     (run_dir / "meta.json").write_text(json.dumps(meta, indent=2))
     return changes

@@ -35,6 +35,7 @@ import json
 import math
 import os
 import re
+import shlex
 import shutil
 import socket
 import time
@@ -47,7 +48,7 @@ import yaml
 from alda.agents import import_agent_modules
 from alda.errors import AldaError
 from alda.lease import Lease
-from alda.rundir import flatten, normalized_config, resume_overridable
+from alda.rundir import COMMAND_ENV, flatten, normalized_config, resume_overridable
 
 SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings",
               "agent_settings", "resources", "budget", "max_retries", "imports")
@@ -553,6 +554,10 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     if lease is None:
         return {"status": "busy"}
     run = root_dir / name
+    # meta.json's command: what this grid point is, not the Ray worker's own argv
+    os.environ[COMMAND_ENV] = (f"alda sweep grid point {name} of {root_dir}: alda train "
+                               f"--config {spec['preset']} --out {run} "
+                               + shlex.join(spec["overrides"]))
     log = root_dir / ".logs" / f"{name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     try:

@@ -18,6 +18,7 @@ import yaml
 
 from alda import cli
 from alda.errors import AldaError
+from alda.rundir import COMMAND_ENV
 from alda.sweep import (
     ABSENT,
     Lease,
@@ -180,7 +181,8 @@ def test_a_run_written_before_the_speed_section_is_its_grid_points_run(tmp_path)
         ("speed.channels_last_layers", ["encoder.convs.0"], [])]
 
 
-def test_the_task_leaves_a_mismatched_run_untouched(tmp_path):
+def test_the_task_leaves_a_mismatched_run_untouched(tmp_path, monkeypatch):
+    monkeypatch.delenv(COMMAND_ENV, raising=False)  # restored after the test
     spec = load_sweep(write(tmp_path, BASE + "budget:\n  steps: 50\n")).runs[0]
     root = tmp_path / "root"
     _place_run(root / spec.name, _other_seed(spec.config), summary=False)  # "aborted"
@@ -190,6 +192,10 @@ def test_the_task_leaves_a_mismatched_run_untouched(tmp_path):
     assert result == {"status": "mismatch", "differences": [("train.seed", 2, 1)]}
     assert _snapshot(root / spec.name) == before and not (root / ".aborted").exists()
     assert not list((root / ".leases").iterdir())
+    # A run the worker starts records the grid point as its command, not Ray's argv.
+    assert os.environ[COMMAND_ENV].startswith(
+        f"alda sweep grid point {spec.name} of {root}: alda train --config {spec.preset} "
+        f"--out {root / spec.name} ")
 
 
 class _NoRay:

@@ -316,3 +316,24 @@ def test_an_extended_run_keeps_its_last_evaluation_and_evaluates_on_schedule(tmp
     with open(run / "eval.csv") as f:
         steps = [int(r["step"]) for r in csv.DictReader(f) if r["policy"] == "agent"]
     assert steps == [0, 40, 60, 80, 100]
+
+
+def test_meta_json_records_the_code_commit_and_what_started_the_run(tmp_path, monkeypatch):
+    from alda import rundir
+
+    repo = Path(rundir.__file__).resolve().parent
+    head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"],
+                          capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("the alda code here is not a git checkout")
+    monkeypatch.setenv(rundir.COMMAND_ENV, "alda sweep grid point p of ROOT: alda train ...")
+    Trainer(tiny("train.steps=10", "train.eval_every=10", "train.checkpoint_every=10"),
+            tmp_path / "run", quiet=True).run()
+    meta = json.loads((tmp_path / "run" / "meta.json").read_text())
+    assert meta["code"]["commit"] == head.stdout.strip()
+    assert isinstance(meta["code"]["dirty"], bool)
+    assert meta["command"] == "alda sweep grid point p of ROOT: alda train ..."
+    # Code outside any git checkout (an installed wheel) says so instead of guessing.
+    monkeypatch.setattr(rundir, "__file__", str(tmp_path / "site" / "alda" / "rundir.py"))
+    (tmp_path / "site" / "alda").mkdir(parents=True)
+    assert rundir.code_version()["commit"] is None
