@@ -169,6 +169,18 @@ def _lookup(config: dict[str, Any], key: str) -> Any:
     return node
 
 
+def agent_label(config: dict[str, Any]) -> str:
+    """A run's group name: its agent's `report_label` of the config (SVEA names its
+    augmentation), or the agent's name where its class cannot be imported here."""
+    from alda.agents import agent_class
+
+    name = str(config.get("agent_name", "alda"))
+    try:
+        return agent_class(name).report_label(config.get("agent") or {})
+    except AldaError:  # an outside agent not installed where the report is made
+        return name
+
+
 def load_run(path: str | Path, by: list[str] | None = None) -> Run:
     path = Path(path)
     if not (path / "eval.csv").is_file():
@@ -190,7 +202,7 @@ def load_run(path: str | Path, by: list[str] | None = None) -> Run:
                 evals[r["suite"]][int(float(r["step"]))] = float(r["return_mean"])
     except (yaml.YAMLError, KeyError, ValueError) as exc:
         raise AldaError(f"{path}: cannot read its config.yaml or eval.csv ({exc})") from exc
-    agent = str(config.get("agent_name", "alda"))
+    agent = agent_label(config)
     for key in by or []:
         agent += f" {key.split('.')[-1]}={_lookup(config, key)}"
     dis = []

@@ -342,3 +342,17 @@ def test_bad_input_is_one_clear_error_each(tmp_path, capsys):
     assert main(["compare", str(a), str(b), "--out", str(tmp_path / "c.png")]) == 2
     err = capsys.readouterr().err
     assert "cartpole-balance, walker-walk" in err and "one figure per task" in err
+
+
+def test_svea_runs_are_named_by_their_augmentation_and_unknown_agents_by_name(tmp_path):
+    # The paper's SVEA row is the Places365 overlay: a conv run must not pass for it.
+    runs = [make_run(tmp_path, f"s{seed}", {"train": 500.0}, agent="svea", seed=seed)
+            for seed in (1, 2)]
+    config = yaml.safe_load((runs[0] / "config.yaml").read_text())
+    config["agent"] = {"augmentation": "conv"}
+    (runs[0] / "config.yaml").write_text(yaml.safe_dump(config))
+    assert load_run(runs[0]).agent == "svea (conv)"
+    assert load_run(runs[1]).agent == "svea (overlay)"  # the config's default
+    assert load_run(make_run(tmp_path, "a", {"train": 1.0})).agent == "alda"
+    assert load_run(make_run(tmp_path, "x", {"train": 1.0}, agent="someones_ppo")).agent \
+        == "someones_ppo"

@@ -46,6 +46,13 @@ class Agent(nn.Module, abc.ABC):
     # the per-agent tests run every registered agent with them (tests/test_agents.py).
     tiny_settings: ClassVar[tuple[str, ...]] = ()
 
+    @classmethod
+    def report_label(cls, agent_config: dict[str, Any]) -> str:
+        """How `alda report` names a run of this agent, from its config.yaml's `agent`
+        section: the agent's name, unless a setting makes it another variant of the
+        method (SVEA's augmentation)."""
+        return cls.name
+
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, config: Any):
         super().__init__()
         self.obs_shape = tuple(obs_shape)

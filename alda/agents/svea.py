@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from torch import nn
@@ -93,6 +93,12 @@ class SVEA(SAC):
     # 32px frames fit 4 of its conv layers; conv needs no image folder.
     tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16",
                      "agent.num_shared_layers=4", "agent.augmentation=conv")
+
+    @classmethod
+    def report_label(cls, agent_config: dict[str, Any]) -> str:
+        """"svea (conv)", "svea (overlay)", "svea (none)": the paper's SVEA row is the
+        Places365 overlay, so a run of another augmentation is named as what it is."""
+        return f"{cls.name} ({agent_config.get('augmentation', SVEAConfig.augmentation)})"
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
                  config: SVEAConfig | None = None):
