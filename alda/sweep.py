@@ -752,8 +752,13 @@ class _Driver:
         print(progress_table(self.root, self.sweep, self.status), flush=True)
         last_print = time.time()
         while self.futures or self.retry_at:
-            ready, _ = self.ray.wait(list(self.futures), num_returns=1,
-                                     timeout=min(refresh_s, 5.0))
+            if self.futures:
+                ready, _ = self.ray.wait(list(self.futures), num_returns=1,
+                                         timeout=min(refresh_s, 5.0))
+            else:  # only runs held elsewhere: ray.wait([]) returns at once, so sleep
+                ready = []
+                time.sleep(max(0.0, min(refresh_s, 5.0,
+                                        min(self.retry_at.values()) - time.time())))
             changed = False
             for ref in ready:
                 self.finished(ref)

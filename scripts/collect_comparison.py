@@ -102,14 +102,14 @@ def official_eval(run: Path, dest: Path, colors: Path | None, videos: Path | Non
 def official_table(out: Path) -> None:
     """out/official_eval.md: per agent and suite, every collected run's official return
     at its final step, their centre and interval as alda report computes them, and n."""
-    from alda.report import interval
+    from alda.report import agent_label, interval
 
     values: dict[tuple[str, str], list[tuple[int, float]]] = defaultdict(list)
     for path in sorted(out.glob("*/official_eval.csv")):
         config = yaml.safe_load((path.parent / "config.yaml").read_text())
         with open(path, newline="") as f:
             for row in csv.DictReader(f):
-                values[(config["agent_name"], row["suite"])].append(
+                values[(agent_label(config), row["suite"])].append(
                     (int(config["train"]["seed"]), float(row["return_mean"])))
     if not values:
         return

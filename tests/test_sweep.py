@@ -472,3 +472,27 @@ def test_only_selects_grid_points_by_name_and_a_stray_pattern_is_one_error(tmp_p
                      "--only", "*__ppo__*"]) == 2
     assert "matches none" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()  # nothing started, nothing written
+
+
+def test_a_driver_waiting_only_on_runs_held_elsewhere_sleeps_instead_of_spinning(
+        tmp_path, monkeypatch):
+    # ray.wait([]) returns at once: the driver that had only a lease held by another
+    # process to wait on used a whole core. It must sleep until the run's next look.
+    from alda import sweep as sweep_module
+
+    spec = load_sweep(write(tmp_path, BASE)).runs[0]
+    driver = sweep_module._Driver(_NoRay(), tmp_path / "root", load_sweep(write(tmp_path, BASE)))
+    driver.retry_at = {spec.name: time.time() + 3.0}
+    naps = []
+    monkeypatch.setattr(sweep_module.time, "sleep", lambda s: naps.append(s))
+    looks = iter([False, False, True])
+
+    def look_again():
+        if next(looks):
+            driver.retry_at.clear()
+        return False
+
+    monkeypatch.setattr(driver, "look_again", look_again)
+    monkeypatch.setattr(sweep_module, "progress_table", lambda *a: "")
+    driver.wait_all(refresh_s=30.0)  # _NoRay.wait would raise: no task is in flight
+    assert len(naps) == 3 and all(0.0 < s <= 3.0 for s in naps)
