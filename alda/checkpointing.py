@@ -310,9 +310,15 @@ class RunCheckpoints:
     def _on_signal(self, signum: int, _frame: Any) -> None:
         if self.stop_signal is not None:  # a second signal: stop now
             raise KeyboardInterrupt
+        self.request_stop(signum, f"received {signal.Signals(signum).name}")
+
+    def request_stop(self, signum: int, why: str) -> None:
+        """Stop at the end of this step, as a signal does (a sweep's driver asks this way,
+        so that a signal the run also received is not counted twice)."""
+        if self.stop_signal is not None:
+            return
         self.stop_signal = signum
-        print(f"\nalda: received {signal.Signals(signum).name}; finishing this step, then "
-              "checkpointing", flush=True)
+        print(f"\nalda: {why}; finishing this step, then checkpointing", flush=True)
 
     @property
     def stop_requested(self) -> bool:

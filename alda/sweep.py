@@ -22,6 +22,13 @@ point's path is adopted (skipped as done, resumed) only when its config.yaml is 
 point's config, up to the keys a resume may change; one of another config (another seed, a
 run placed there by hand) is reported as a mismatch and left untouched, and the sweep
 exits non-zero.
+
+Stopping a sweep: SIGTERM or SIGINT (Ctrl-C) to the driver asks every run it has in flight
+to checkpoint at the end of its step (a file `ROOT/.leases/<name>.stop` that the run's task
+watches), waits for them, starts nothing more and exits with 3, as a stopped `alda train`;
+the same command resumes them. A second signal stops at once (runs resume from their last
+periodic checkpoint). A signal to one run's own process stops only that run, and the
+driver resumes it (a preempted worker).
 """
 
 from __future__ import annotations
@@ -37,8 +44,11 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import socket
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -537,6 +547,34 @@ def local_resources() -> list[dict[str, float]]:
 
 
 # ------------------------------------------------------------------------- one run (task)
+def stop_file(root: Path, name: str) -> Path:
+    """The file by which a sweep's driver asks the run `name` to checkpoint and stop."""
+    return root / ".leases" / f"{name}.stop"
+
+
+@contextlib.contextmanager
+def stops_when_asked(trainer: Any, path: Path, every_s: float = 1.0) -> Iterator[None]:
+    """While inside: once `path` exists, the trainer stops at the end of its step with a
+    checkpoint, as on SIGTERM. A thread, not a signal: a run that got the terminal's Ctrl-C
+    as well as its driver's request must not take the two for the 'stop at once' pair."""
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.wait(every_s):
+            if path.exists():
+                trainer.checkpoints.request_stop(
+                    signal.SIGTERM, "the sweep's driver asked this run to stop")
+                return
+
+    watcher = threading.Thread(target=watch, name="alda-sweep-stop", daemon=True)
+    watcher.start()
+    try:
+        yield
+    finally:
+        done.set()
+        watcher.join()
+
+
 def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     """Run one grid point to its end, in this process: a new run, or `--resume` of an
     unfinished one. Returns {"status": done | busy | stopped | mismatch}, mismatch with
@@ -553,6 +591,9 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     lease = Lease.acquire(root_dir / ".leases" / f"{name}.json")
     if lease is None:
         return {"status": "busy"}
+    if stop_file(root_dir, name).exists():  # queued when its driver was stopped
+        lease.release()
+        return {"status": "stopped"}
     run = root_dir / name
     # meta.json's command: what this grid point is, not the Ray worker's own argv
     os.environ[COMMAND_ENV] = (f"alda sweep grid point {name} of {root_dir}: alda train "
@@ -583,7 +624,8 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
                         shutil.move(str(run), str(aside))
                         print(f"moved the unfinished attempt without a checkpoint to {aside}")
                     trainer = Trainer(cfg, run)
-                result = trainer.run()
+                with stops_when_asked(trainer, stop_file(root_dir, name)):
+                    result = trainer.run()
             except Exception as exc:  # into the run's log, for the driver's report
                 print(f"alda: error: {type(exc).__name__}: {exc}", flush=True)
                 raise
@@ -622,15 +664,16 @@ def last_lines(path: Path, n: int = 10) -> list[str]:
 
 @dataclass
 class Status:
-    # queued, running, waiting (alive elsewhere), done, failed, or mismatch (the directory
-    # at its path holds a run of another config: not counted, resumed or touched)
+    # queued, running, waiting (alive elsewhere), done, failed, mismatch (the directory
+    # at its path holds a run of another config: not counted, resumed or touched), or
+    # stopped (the driver was asked to stop: checkpointed, or never started)
     state: str = "queued"
     attempts: int = 0
     error: str = ""
     differences: list[tuple[str, Any, Any]] = field(default_factory=list)
 
 
-STATES = ("queued", "running", "waiting", "done", "failed", "mismatch")
+STATES = ("queued", "running", "waiting", "done", "failed", "mismatch", "stopped")
 
 
 def progress_table(root: Path, sweep: Sweep, status: dict[str, Status]) -> str:
@@ -693,7 +736,8 @@ def _drive(ray: Any, root: Path, sweep: Sweep, refresh_s: float, report: bool) -
     none failed or mismatched, else 1."""
     driver = _Driver(ray, root, sweep)
     driver.start()
-    driver.wait_all(refresh_s)
+    with driver.stopping_on_signals():
+        driver.wait_all(refresh_s)
     return driver.summary(report)
 
 
@@ -709,8 +753,47 @@ class _Driver:
         self.specs = {s.name: s for s in sweep.runs}
         self.futures: dict[Any, str] = {}
         self.retry_at: dict[str, float] = {}
+        self.stopping = False  # asked to stop: the runs in flight checkpoint, none starts
+
+    @contextlib.contextmanager
+    def stopping_on_signals(self) -> Iterator[None]:
+        """While inside: the first SIGTERM or SIGINT asks the runs to stop (`stop`), a
+        second one stops at once (KeyboardInterrupt; Ray's shutdown ends the workers)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def on_signal(signum: int, _frame: Any) -> None:
+            if self.stopping:
+                raise KeyboardInterrupt
+            print(f"\nalda sweep: received {signal.Signals(signum).name}; asking the "
+                  f"{len(self.futures)} runs in flight to checkpoint and stop (a second "
+                  "signal stops at once)", flush=True)
+            self.stop()
+
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    def stop(self) -> None:
+        """Ask every run in flight to checkpoint and stop; start nothing more."""
+        self.stopping = True
+        for name in self.futures.values():
+            path = stop_file(self.root, name)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(f"{socket.gethostname()} pid {os.getpid()} "
+                            f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        self.retry_at.clear()  # runs held elsewhere: not this driver's to stop
 
     def submit(self, name: str) -> None:
+        if self.stopping:
+            self.status[name].state = "stopped"
+            return
+        with contextlib.suppress(FileNotFoundError):  # an earlier driver's stop request
+            stop_file(self.root, name).unlink()
         self.status[name].attempts += 1
         self.status[name].state = "running"
         spec = self.specs[name]
@@ -776,6 +859,10 @@ class _Driver:
         except Exception as exc:  # the task raised, or its worker died
             self.failed_attempt(name, exc)
             return
+        finally:
+            if self.stopping:
+                with contextlib.suppress(FileNotFoundError):
+                    stop_file(self.root, name).unlink()
         st = self.status[name]
         if result["status"] == "done":
             st.state = "done"
@@ -783,16 +870,20 @@ class _Driver:
             st.state = "mismatch"
             st.differences = list(result["differences"])
         elif result["status"] == "busy":  # alive elsewhere: look again later
-            st.state, self.retry_at[name] = "waiting", time.time() + 10
+            st.state = "waiting"
             st.attempts -= 1
-        else:  # stopped by a signal to its worker: resume it
-            self.submit(name)
+            if not self.stopping:
+                self.retry_at[name] = time.time() + 10
+        else:  # stopped: by this driver (submit keeps it stopped), or a signal to its
+            self.submit(name)  # worker (a preemption): resume it
 
     def failed_attempt(self, name: str, exc: Exception) -> None:
         """Keep the error's last line; retry while attempts are left, else failed."""
         message = str(exc).strip().splitlines()
         self.status[name].error = message[-1] if message else type(exc).__name__
-        if self.status[name].attempts <= self.sweep.max_retries:
+        if self.stopping:  # no retry; its last checkpoint stays
+            self.status[name].state = "stopped"
+        elif self.status[name].attempts <= self.sweep.max_retries:
             self.submit(name)
         else:
             self.status[name].state = "failed"
@@ -831,10 +922,17 @@ class _Driver:
                   "resumed or touched: move it out of the sweep's root to run this grid point "
                   "there")
         done = [root / n for n, s in status.items() if s.state == "done"]
+        stopped = [n for n, s in status.items() if s.state in ("stopped", "queued", "waiting")]
+        if self.stopping:
+            print(f"\nstopped: {len(stopped)} runs not finished; their checkpoints stay and "
+                  "the same command resumes them")
         reported = _sweep_report(root, done) if report and done else ""
         print(f"sweep {self.sweep.name}: {len(done)} done, {len(failed)} failed, "
-              f"{len(mismatched)} mismatch{reported}")
-        return 0 if not failed and not mismatched else 1
+              f"{len(mismatched)} mismatch" + (f", {len(stopped)} stopped" * self.stopping)
+              + reported)
+        if failed or mismatched:
+            return 1
+        return 3 if self.stopping and stopped else 0
 
 
 def _sweep_report(root: Path, done: list[Path]) -> str:

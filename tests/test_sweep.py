@@ -496,3 +496,168 @@ def test_a_driver_waiting_only_on_runs_held_elsewhere_sleeps_instead_of_spinning
     monkeypatch.setattr(sweep_module, "progress_table", lambda *a: "")
     driver.wait_all(refresh_s=30.0)  # _NoRay.wait would raise: no task is in flight
     assert len(naps) == 3 and all(0.0 < s <= 3.0 for s in naps)
+
+
+def _checkpoints(tmp_path):
+    from types import SimpleNamespace
+
+    from alda.checkpointing import RunCheckpoints
+
+    trainer = SimpleNamespace(cfg=SimpleNamespace(train=SimpleNamespace(keep_checkpoints=2)),
+                              run_dir=tmp_path / "run")
+    trainer.checkpoints = RunCheckpoints(trainer)
+    return trainer
+
+
+def test_the_drivers_stop_request_reaches_the_run_once_even_after_its_own_signal(
+        tmp_path, capsys):
+    from alda.sweep import stops_when_asked
+
+    trainer = _checkpoints(tmp_path)
+    path = tmp_path / "run.stop"
+    with stops_when_asked(trainer, path, every_s=0.01):
+        time.sleep(0.1)
+        assert not trainer.checkpoints.stop_requested  # no file, no stop
+        path.write_text("driver")
+        deadline = time.time() + 5
+        while not trainer.checkpoints.stop_requested and time.time() < deadline:
+            time.sleep(0.01)
+    assert trainer.checkpoints.stop_signal == signal.SIGTERM
+    assert "the sweep's driver asked this run to stop" in capsys.readouterr().out
+
+    # Ctrl-C reaches the run's process and its driver: the driver's request that follows
+    # the run's own SIGINT is not a second signal ("stop at once" would lose the step).
+    trainer = _checkpoints(tmp_path)
+    trainer.checkpoints._on_signal(signal.SIGINT, None)
+    with stops_when_asked(trainer, path, every_s=0.01):
+        time.sleep(0.1)  # the watcher sees the file; it must not raise or re-request
+    assert trainer.checkpoints.stop_signal == signal.SIGINT
+    with pytest.raises(KeyboardInterrupt):  # a second real signal still stops at once
+        trainer.checkpoints._on_signal(signal.SIGTERM, None)
+
+
+def test_a_task_started_after_its_driver_was_stopped_returns_untouched(tmp_path):
+    spec = load_sweep(write(tmp_path, BASE + "budget:\n  steps: 50\n")).runs[0]
+    root = tmp_path / "root"
+    (root / ".leases").mkdir(parents=True)
+    (root / ".leases" / f"{spec.name}.stop").write_text("driver")
+    assert execute_run(str(root), {"name": spec.name, "preset": spec.preset,
+                                   "overrides": spec.overrides}) == {"status": "stopped"}
+    assert not (root / spec.name).exists()  # nothing started, nothing written
+    assert sorted(p.name for p in (root / ".leases").iterdir()) == [f"{spec.name}.stop"]
+
+
+class _HeldRay:
+    """Stands in for Ray: tasks are submitted and stay in flight until `end` gives them a
+    result (a dict, or an exception for a worker that died)."""
+
+    def __init__(self):
+        self.submitted, self.results = [], {}
+
+    def remote(self, fn):
+        return self
+
+    def options(self, **kwargs):
+        return self
+
+    def remote_call(self, root, spec):
+        ref = (spec["name"], len(self.submitted))
+        self.submitted.append(ref)
+        return ref
+
+    def end(self, ref, result):
+        self.results[ref] = result
+
+    def wait(self, refs, num_returns=1, timeout=None):
+        ready = [r for r in refs if r in self.results][:num_returns]
+        if not ready:
+            time.sleep(0.01)
+        return ready, [r for r in refs if r not in ready]
+
+    def get(self, ref):
+        result = self.results.pop(ref)
+        if isinstance(result, Exception):
+            raise result
+        return result
+
+
+def test_a_stopped_driver_asks_its_runs_to_stop_and_starts_nothing_more(tmp_path, capsys):
+    from alda import sweep as sweep_module
+
+    sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 2, 3]")))
+    root = tmp_path / "root"
+    ray = _HeldRay()
+    driver = sweep_module._Driver(ray, root, sweep)
+    driver.task = type("Task", (), {"remote": staticmethod(ray.remote_call)})()
+    one, two, three = (s.name for s in sweep.runs)
+    stale = sweep_module.stop_file(root, one)  # left by an earlier driver killed mid-stop
+    stale.parent.mkdir(parents=True)
+    stale.write_text("old driver")
+    driver.start()
+    assert not stale.exists()  # a new driver's run is not stopped by an old request
+    first, second, third = ray.submitted
+
+    # A signal to one run's own worker (a preemption) ends it as stopped: resumed.
+    ray.end(first, {"status": "stopped"})
+    driver.finished(first)
+    assert [r[0] for r in ray.submitted] == [one, two, three, one]
+    resumed = ray.submitted[-1]
+
+    driver.stop()  # SIGTERM to the driver
+    assert sorted(p.name for p in (root / ".leases").iterdir()) == sorted(
+        f"{n}.stop" for n in (one, two, three))
+    ray.end(resumed, {"status": "stopped"})  # checkpointed on the driver's request
+    ray.end(second, {"status": "done"})  # finished before it could stop
+    ray.end(third, RuntimeError("worker died"))  # no retry while stopping
+    driver.wait_all(refresh_s=30.0)
+    assert len(ray.submitted) == 4  # nothing resubmitted or retried
+    assert {n: s.state for n, s in driver.status.items()} == {
+        one: "stopped", two: "done", three: "stopped"}
+    assert not list((root / ".leases").iterdir())  # its stop requests are gone
+    assert driver.summary(report=False) == 3  # as a stopped `alda train`
+    out = capsys.readouterr().out
+    assert "stopped: 2 runs not finished; their checkpoints stay and the same command " \
+           "resumes them" in out
+    assert out.strip().splitlines()[-1] == "sweep sweep: 1 done, 0 failed, 0 mismatch, " \
+                                           "2 stopped"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["SIGTERM to the driver", "Ctrl-C to the process group"])
+def test_a_stopped_smoke_sweep_checkpoints_its_runs_and_resumes_them(tmp_path, how):
+    root = tmp_path / "smoke"
+    cmd = [sys.executable, "-m", "alda.cli", "sweep", str(SMOKE), "--out", str(root),
+           "--refresh", "5"]
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    names = [r.name for r in load_sweep(SMOKE).runs]
+    driver = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    victim, deadline = None, time.time() + 400
+    while time.time() < deadline and driver.poll() is None and victim is None:
+        time.sleep(0.2)  # a run alive past its first checkpoint
+        victim = next((n for n in names if _lease_pid(root, n)
+                       and run_state(root / n) == "resumable"), None)
+    assert victim is not None, driver.communicate()[0] if driver.poll() is not None else ""
+    if how == "SIGTERM to the driver":
+        os.kill(driver.pid, signal.SIGTERM)
+    else:  # what a terminal's Ctrl-C does: the driver, Ray and its workers all get it
+        os.killpg(driver.pid, signal.SIGINT)
+    out, _ = driver.communicate(timeout=300)
+    assert driver.returncode == 3, out[-3000:]
+    assert "asking the" in out and "stopped: " in out and "the same command resumes" in out
+    log = (root / ".logs" / f"{victim}.log").read_text()
+    assert "checkpoint written to" in log.split("---")[-1], log[-2000:]
+    assert "KeyboardInterrupt" not in log and "Traceback" not in log
+    assert {run_state(root / n) for n in names} <= {"done", "resumable", "new"}
+    assert run_state(root / victim) == "resumable"
+    assert not list((root / ".leases").iterdir())  # leases and stop requests gone
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(driver.pid, signal.SIGKILL)  # what of Ray outlives its driver
+
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    assert "sweep smoke: 4 done, 0 failed" in again.stdout
+    for n in names:
+        with open(root / n / "train.csv", newline="") as f:
+            steps = [int(r["step"]) for r in csv.DictReader(f)]
+        assert steps == sorted(set(steps)) and steps[-1] == 120
