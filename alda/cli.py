@@ -75,7 +75,7 @@ def _eval(args: argparse.Namespace) -> int:
     import numpy as np
 
     from alda.envs import check_suite
-    from alda.evaluate import Evaluator, eval_seed, run_episodes
+    from alda.evaluate import evaluate_suite
     from alda.logger import check_output
 
     check_suite(args.suite)
@@ -88,12 +88,8 @@ def _eval(args: argparse.Namespace) -> int:
     cfg, step = loaded.config, loaded.step
     seed = cfg.train.seed if args.seed is None else args.seed
     episodes = args.episodes or cfg.train.eval_episodes or 10
-    evaluator = Evaluator(cfg.env, [args.suite], seed)
-    try:
-        returns = run_episodes(loaded.agent, evaluator.env(args.suite), episodes,
-                               eval_seed(seed), video_path=args.video)
-    finally:
-        evaluator.close()
+    returns = evaluate_suite(loaded.agent, cfg.env, args.suite, seed, episodes,
+                             video_path=args.video)
     protocol = "the run's protocol" if args.seed is None else f"seed {seed}"
     print(f"{cfg.env.task} / {args.suite}: return {np.mean(returns):.1f} +- "
           f"{np.std(returns):.1f} over {len(returns)} episodes (checkpoint step {step}, "

@@ -131,6 +131,19 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 30,
                         "path)") from None
 
 
+def evaluate_suite(agent: Agent, env_cfg: EnvConfig, suite: str, seed: int, episodes: int,
+                   video_path: str | Path | None = None) -> list[float]:
+    """The agent's mean action on one suite, as the evaluation of a run of seed `seed`
+    plays it (its environment and episode seeds): what `alda eval` and the comparison's
+    evaluation on the benchmark data give for a checkpoint."""
+    evaluator = Evaluator(env_cfg, [suite], seed)
+    try:
+        return run_episodes(agent, evaluator.env(suite), episodes, eval_seed(seed),
+                            video_path=video_path)
+    finally:
+        evaluator.close()
+
+
 class Evaluator:
     """Keeps one environment per suite, built once, and evaluates the agent on each.
 

@@ -70,7 +70,7 @@ def official_eval(run: Path, dest: Path, colors: Path | None, videos: Path | Non
     import numpy as np
 
     from alda.agents import load_agent
-    from alda.evaluate import Evaluator, eval_seed, run_episodes
+    from alda.evaluate import evaluate_suite
 
     data = {"colors": colors, "videos": videos}
     loaded = load_agent(final_checkpoint(run), "cpu")
@@ -80,12 +80,8 @@ def official_eval(run: Path, dest: Path, colors: Path | None, videos: Path | Non
         if data[kind] is None:
             continue
         setattr(cfg.env, kind, str(data[kind]))
-        evaluator = Evaluator(cfg.env, [suite], cfg.train.seed)
-        try:
-            returns = run_episodes(loaded.agent, evaluator.env(suite),
-                                   cfg.train.eval_episodes or 10, eval_seed(cfg.train.seed))
-        finally:
-            evaluator.close()
+        returns = evaluate_suite(loaded.agent, cfg.env, suite, cfg.train.seed,
+                                 cfg.train.eval_episodes or 10)
         rows.append({"step": loaded.step, "suite": suite, "data": data_label(data[kind], suite),
                      "return_mean": round(float(np.mean(returns)), 3),
                      "return_std": round(float(np.std(returns)), 3),
