@@ -343,8 +343,9 @@ def _lease_pid(root: Path, name: str) -> int | None:
         return None
 
 
-@pytest.mark.slow
-def test_smoke_sweep_killed_midway_finishes_every_run_exactly_once(tmp_path):
+def _start_smoke_sweep(tmp_path: Path):
+    """sweeps/smoke.yaml's driver started in its own session (its Ray instance in its
+    process group): root, command, environment, run names and the driver's process."""
     root = tmp_path / "smoke"
     cmd = [sys.executable, "-m", "alda.cli", "sweep", str(SMOKE), "--out", str(root),
            "--refresh", "5"]
@@ -352,6 +353,12 @@ def test_smoke_sweep_killed_midway_finishes_every_run_exactly_once(tmp_path):
     names = [r.name for r in load_sweep(SMOKE).runs]
     driver = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    return root, cmd, env, names, driver
+
+
+@pytest.mark.slow
+def test_smoke_sweep_killed_midway_finishes_every_run_exactly_once(tmp_path):
+    root, cmd, env, names, driver = _start_smoke_sweep(tmp_path)
     victim = None
     deadline = time.time() + 400
     # Midway: one run done, another alive past its first checkpoint.
@@ -625,13 +632,7 @@ def test_a_stopped_driver_asks_its_runs_to_stop_and_starts_nothing_more(tmp_path
 @pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGTERM to the driver", "Ctrl-C to the process group"])
 def test_a_stopped_smoke_sweep_checkpoints_its_runs_and_resumes_them(tmp_path, how):
-    root = tmp_path / "smoke"
-    cmd = [sys.executable, "-m", "alda.cli", "sweep", str(SMOKE), "--out", str(root),
-           "--refresh", "5"]
-    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    names = [r.name for r in load_sweep(SMOKE).runs]
-    driver = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    root, cmd, env, names, driver = _start_smoke_sweep(tmp_path)
     victim, deadline = None, time.time() + 400
     while time.time() < deadline and driver.poll() is None and victim is None:
         time.sleep(0.2)  # a run alive past its first checkpoint
