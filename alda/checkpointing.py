@@ -19,7 +19,7 @@ import errno
 import shutil
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -44,6 +44,20 @@ from alda.rundir import (
 
 if TYPE_CHECKING:
     from alda.train import Trainer, TrainLog
+
+
+@contextlib.contextmanager
+def handling_stop_signals(handler: Callable[[int, Any], None]) -> Iterator[None]:
+    """While inside: `handler` receives SIGTERM and SIGINT, then the old handlers are back.
+    Only the main thread may set handlers; elsewhere this does nothing."""
+    in_main = threading.current_thread() is threading.main_thread()
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)} \
+        if in_main else {}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 class RunCheckpoints:
@@ -298,14 +312,8 @@ class RunCheckpoints:
         (`stop_requested`), a second one stops at once (KeyboardInterrupt). Signals reach
         only the main thread (elsewhere, e.g. a Ray task's thread, a stop comes as the
         process's end and the run resumes from its last checkpoint)."""
-        in_main = threading.current_thread() is threading.main_thread()
-        old_handlers = {s: signal.signal(s, self._on_signal)
-                        for s in (signal.SIGTERM, signal.SIGINT)} if in_main else {}
-        try:
+        with handling_stop_signals(self._on_signal):
             yield
-        finally:
-            for s, h in old_handlers.items():
-                signal.signal(s, h)
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         if self.stop_signal is not None:  # a second signal: stop now

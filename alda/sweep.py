@@ -759,9 +759,7 @@ class _Driver:
     def stopping_on_signals(self) -> Iterator[None]:
         """While inside: the first SIGTERM or SIGINT asks the runs to stop (`stop`), a
         second one stops at once (KeyboardInterrupt; Ray's shutdown ends the workers)."""
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
+        from alda.checkpointing import handling_stop_signals
 
         def on_signal(signum: int, _frame: Any) -> None:
             if self.stopping:
@@ -771,12 +769,8 @@ class _Driver:
                   "signal stops at once)", flush=True)
             self.stop()
 
-        old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
-        try:
+        with handling_stop_signals(on_signal):
             yield
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
 
     def stop(self) -> None:
         """Ask every run in flight to checkpoint and stop; start nothing more."""
