@@ -204,9 +204,12 @@ def _report(args: argparse.Namespace) -> int:
                         "in eval.csv (empty or header only)")
     for path in skipped:
         print(f"alda: skipping {path}: its eval.csv holds no evaluation of the agent yet")
-    result = report(runs, args.out, by=by, reps=args.reps, seed=args.seed)
+    result = report(runs, args.out, by=by, reps=args.reps, seed=args.seed,
+                    versus=args.versus)
     print((Path(args.out) / "report.md").read_text())
-    print(f"wrote report.md, final_returns.csv and {len(result['figures'])} figure(s) to "
+    print("wrote report.md, final_returns.csv, "
+          + ("versus.csv " if args.versus else "")
+          + f"and {len(result['figures'])} figure(s) to "
           f"{args.out} ({result['runs']} runs"
           + (f"; skipped {', '.join(map(str, skipped))}: no evaluation yet" if skipped else "")
           + ")")
@@ -300,6 +303,10 @@ def _add_report_parser(sub: argparse._SubParsersAction) -> None:
                    "e.g. agent.beta,train.batch_size")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    p.add_argument("--versus", metavar="AGENT", help="also give this group's final return "
+                   "minus each other group's per suite, with a 95%% interval of the "
+                   "difference (Welch t below 5 runs a group, bootstrap of IQMs from 5) and "
+                   "whether it excludes 0: versus.csv and report.md")
     p.set_defaults(func=_report)
 
 

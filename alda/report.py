@@ -34,6 +34,13 @@ listed beside it. Step 0 (the untrained agent) does not count as a common step: 
 runs share no evaluated step past it (as for a shifted suite evaluated only at the start and
 at each run's end), each run's last evaluation is used and the row says so.
 
+With `--versus AGENT` the report also gives, per suite, that group's final return minus
+each other group's with a 95% interval of the difference (`difference`: the two groups'
+runs are independent, so the interval is of the difference itself, not two intervals
+read for overlap): from 5 runs in both groups the difference of IQMs with a bootstrap that
+resamples each group on its own, from 2 runs each the difference of means with Welch's
+t-interval, and whether the interval excludes 0 (versus.csv and report.md).
+
 The disentanglement table gives each metric's mean and sample std over the runs that have a
 number for it (cells of "n/a", "nan" or other non-numbers are skipped and n is counted per
 metric) and, where the CSVs have a `frames` column, the frame counts (min-max), on which
@@ -322,11 +329,96 @@ def final_table(groups: dict[str, dict[str, list[Run]]], reps: int = 2000, seed:
                              "value": centre, "low": lo, "high": hi, "interval": label,
                              "iqm": iqm(np.array(values)),
                              "mean": float(np.mean(values)), "std": sample_std(values),
+                             "values": [float(v) for v in values],
                              "finals": [round(float(v), 1) for v in values], "steps": steps,
                              "last_returns": [round(float(v), 1) for v in last_returns],
                              "last_steps": last_steps,
                              "paths": [str(r.path) for r in suite_runs]})
     return rows
+
+
+def difference(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray,
+               reps: int = 2000, seed: int = 0) -> tuple[float, float, float, str]:
+    """(centre, low, high, label) of group a's returns minus group b's, the two groups'
+    runs independent (different agents, each its own seeds):
+
+    - both n >= 5: the difference of the IQMs, with a 95% percentile bootstrap that
+      resamples each group on its own (`reps` resamples seeded with `seed`);
+    - both n >= 2 and one below 5: the difference of the means, with Welch's t-interval
+      (mean_a - mean_b) +- t(0.975, df) se, se^2 = s_a^2 / n_a + s_b^2 / n_b (ddof=1) and
+      the Welch-Satterthwaite df; the groups' spreads are not assumed equal;
+    - a group of one run: the difference of the values, no interval (nan bounds).
+    """
+    from scipy.stats import t, trim_mean
+
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    na, nb = len(a), len(b)
+    nan = float("nan")
+    if na == 0 or nb == 0:
+        return nan, nan, nan, f"n={na} vs {nb}, no runs"
+    if min(na, nb) < 2:
+        return float(a.mean() - b.mean()), nan, nan, f"n={na} vs {nb}, no interval"
+    if min(na, nb) >= MIN_BOOTSTRAP:
+        rng = np.random.default_rng(seed)
+        diffs = (trim_mean(a[rng.integers(0, na, size=(reps, na))], 0.25, axis=1)
+                 - trim_mean(b[rng.integers(0, nb, size=(reps, nb))], 0.25, axis=1))
+        tail = (1.0 - CONFIDENCE) / 2
+        lo, hi = np.quantile(diffs, [tail, 1.0 - tail])
+        return (iqm(a) - iqm(b), float(lo), float(hi),
+                f"difference of IQMs, 95% bootstrap CI, n={na} vs {nb}")
+    va, vb = a.var(ddof=1) / na, b.var(ddof=1) / nb
+    centre = float(a.mean() - b.mean())
+    label = f"difference of means, 95% Welch t-interval, n={na} vs {nb}"
+    if va + vb == 0.0:  # both groups constant: nothing to widen the interval
+        return centre, centre, centre, label
+    df = (va + vb) ** 2 / (va ** 2 / (na - 1) + vb ** 2 / (nb - 1))
+    half = float(t.ppf(1 - (1 - CONFIDENCE) / 2, df)) * math.sqrt(va + vb)
+    return centre, centre - half, centre + half, label
+
+
+def separation(low: float, high: float) -> str:
+    """What a difference's interval says: "above" or "below" where it excludes 0, "not
+    separated" where it holds 0, "no interval" without one."""
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return "no interval"
+    if low > 0:
+        return "above"
+    if high < 0:
+        return "below"
+    return "not separated"
+
+
+def versus_table(finals: list[dict[str, Any]], versus: str, reps: int = 2000,
+                 seed: int = 0) -> list[dict[str, Any]]:
+    """Per task and suite, `versus`'s final return minus each other agent's (`final_table`
+    rows: each group's returns at its own "at step"), `difference`'s centre, interval and
+    label, and `separation` of the interval."""
+    by_key = {(r["task"], r["suite"], r["agent"]): r for r in finals}
+    rows = []
+    for r in finals:
+        mine = by_key.get((r["task"], r["suite"], versus))
+        if r["agent"] == versus or mine is None:
+            continue
+        centre, lo, hi, label = difference(mine["values"], r["values"], reps, seed)
+        # The statistic the difference is of: IQMs only where both groups have 5 runs.
+        stat = "iqm" if min(mine["n"], r["n"]) >= MIN_BOOTSTRAP else "mean"
+        rows.append({"task": r["task"], "suite": r["suite"], "versus": versus,
+                     "agent": r["agent"], "n_versus": mine["n"], "n_agent": r["n"],
+                     "at_step_versus": mine["at_step"], "at_step_agent": r["at_step"],
+                     "versus_value": mine[stat], "agent_value": r[stat],
+                     "versus_centre": stat.upper() if stat == "iqm" else stat,
+                     "agent_centre": stat.upper() if stat == "iqm" else stat,
+                     "value": centre, "low": lo, "high": hi, "interval": label,
+                     "separation": separation(lo, hi)})
+    return rows
+
+
+def check_versus(groups: dict[str, dict[str, list[Run]]], versus: str) -> None:
+    """`--versus` names a group some task has; else one error listing the groups."""
+    names = sorted({a for agents in groups.values() for a in agents})
+    if versus not in names:
+        raise AldaError(f"--versus {versus}: no group of that name among these runs; the "
+                        f"groups are: {', '.join(names)}")
 
 
 def number(cell: Any) -> float | None:
@@ -455,18 +547,22 @@ def _metric_cell(r: dict[str, Any], m: str) -> str:
 
 
 def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None,
-           reps: int = 2000, seed: int = 0) -> dict[str, Any]:
+           reps: int = 2000, seed: int = 0, versus: str | None = None) -> dict[str, Any]:
     """Write DIR/<task>.png per task, DIR/final_returns.csv, DIR/disentanglement.csv (when
-    any run has one) and DIR/report.md; return the tables. `runs` counts the runs the
-    tables hold (`loaded` every run directory read)."""
+    any run has one), with `versus` (a group's name) DIR/versus.csv, and DIR/report.md;
+    return the tables. `runs` counts the runs the tables hold (`loaded` every run
+    directory read)."""
     runs = [load_run(p, by) for p in find_runs(paths)]
     if not runs:
         raise AldaError("alda report needs at least one run directory")
+    groups = group(runs)
+    if versus is not None:
+        check_versus(groups, versus)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    groups = group(runs)
     figures = [plot_task(task, agents, out, reps, seed) for task, agents in groups.items()]
     finals = final_table(groups, reps, seed)
+    vs = versus_table(finals, versus, reps, seed) if versus is not None else []
     dis = disentanglement_table(groups)
     counted = {p for r in [*finals, *dis] for p in r["paths"]}
     left_out = sorted(r.path.name for r in runs if str(r.path) not in counted)
@@ -474,12 +570,15 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
     lines = _intro_lines(len(counted), left_out, reps, seed)
     for task in groups:
         lines += _task_lines(task, [r for r in finals if r["task"] == task],
-                             [r for r in dis if r["task"] == task])
+                             [r for r in dis if r["task"] == task],
+                             [r for r in vs if r["task"] == task], versus)
     if dis:
         _write_disentanglement(out / "disentanglement.csv", dis)
+    if versus is not None:
+        _write_versus(out / "versus.csv", vs)
     (out / "report.md").write_text("\n".join(lines))
     return {"runs": len(counted), "loaded": len(runs), "figures": [str(p) for p in figures],
-            "final": finals, "disentanglement": dis}
+            "final": finals, "disentanglement": dis, "versus": vs}
 
 
 def _write_final_returns(path: Path, finals: list[dict[str, Any]]) -> None:
@@ -497,6 +596,26 @@ def _write_final_returns(path: Path, finals: list[dict[str, Any]]) -> None:
                         f"{r['std']:.2f}", " ".join(map(str, r["finals"])),
                         " ".join(map(str, r["steps"])), " ".join(map(str, r["last_returns"])),
                         " ".join(map(str, r["last_steps"]))])
+
+
+def _step(step: int | None) -> str:
+    return "" if step is None else str(step)
+
+
+def _write_versus(path: Path, vs: list[dict[str, Any]]) -> None:
+    """versus.csv: a row of `versus_table` per task, suite and other agent."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["task", "suite", "versus", "agent", "n_versus", "n_agent",
+                    "at_step_versus", "at_step_agent", "versus_centre", "versus_value",
+                    "agent_centre", "agent_value", "difference", "ci_low", "ci_high",
+                    "interval", "separation"])
+        for r in vs:
+            w.writerow([r["task"], r["suite"], r["versus"], r["agent"], r["n_versus"],
+                        r["n_agent"], _step(r["at_step_versus"]), _step(r["at_step_agent"]),
+                        r["versus_centre"], f"{r['versus_value']:.2f}", r["agent_centre"],
+                        f"{r['agent_value']:.2f}", f"{r['value']:.2f}", f"{r['low']:.2f}",
+                        f"{r['high']:.2f}", r["interval"], r["separation"]])
 
 
 def _write_disentanglement(path: Path, dis: list[dict[str, Any]]) -> None:
@@ -537,10 +656,12 @@ def _intro_lines(counted: int, left_out: list[str], reps: int, seed: int) -> lis
     return lines
 
 
-def _task_lines(task: str, finals: list[dict[str, Any]],
-                dis: list[dict[str, Any]]) -> list[str]:
-    """report.md's section of one task: its figure, its final-return table and, where its
-    runs have them, its disentanglement table (`finals` and `dis`: the task's rows)."""
+def _task_lines(task: str, finals: list[dict[str, Any]], dis: list[dict[str, Any]],
+                vs: list[dict[str, Any]] | None = None, versus: str | None = None
+                ) -> list[str]:
+    """report.md's section of one task: its figure, its final-return table, with `versus`
+    its table of differences, and, where its runs have them, its disentanglement table
+    (`finals`, `dis` and `vs`: the task's rows)."""
     lines = [f"## {task}", "", f"![{task}]({task}.png)", "",
              "| agent | suite | runs | at step | final return [interval] | interval | "
              "mean +- std | each run (step) |", "|---|---|---|---|---|---|---|---|"]
@@ -550,9 +671,40 @@ def _task_lines(task: str, finals: list[dict[str, Any]],
         lines.append(f"| {r['agent']} | {r['suite']} | {r['runs']} | {at} | "
                      f"{_final_cell(r)} | {r['interval']} | {r['mean']:.1f} +- "
                      f"{_cell(r['std'])} | {each} |")
+    if versus is not None:
+        lines += _versus_lines(vs or [], versus)
     if dis:
         lines += _disentanglement_lines(dis)
     lines.append("")
+    return lines
+
+
+def _versus_lines(vs: list[dict[str, Any]], versus: str) -> list[str]:
+    """report.md's table of `versus` against each other agent on one task."""
+    lines = ["", f"{versus} against each other agent: the difference of the final returns "
+             f"above ({versus} minus the agent), with a 95% interval of the difference, the "
+             "groups' runs taken as independent: with 5 or more runs in both groups the "
+             "difference of IQMs and a percentile bootstrap resampling each group on its "
+             "own; else, from 2 runs each, the difference of means and Welch's t-interval "
+             "(unequal spreads, Welch-Satterthwaite degrees of freedom); with one run in "
+             "either, no interval. \"above\" or \"below\": the interval excludes 0; "
+             "\"not separated\": it holds 0. Where the two groups' final steps differ, "
+             "both are given.", ""]
+    if not vs:
+        return lines + [f"No other agent shares a suite with {versus} on this task.", ""]
+    lines += [f"| suite | agent | {versus} | agent | difference [interval] | interval | "
+              "separated |", "|---|---|---|---|---|---|---|"]
+    for r in vs:
+        diff = f"{r['value']:+.1f}"
+        if math.isfinite(r["low"]):
+            diff += f" [{r['low']:+.1f}, {r['high']:+.1f}]"
+        if r["at_step_versus"] != r["at_step_agent"]:
+            diff += (f" (at steps {_step(r['at_step_versus']) or 'each last'} and "
+                     f"{_step(r['at_step_agent']) or 'each last'})")
+        lines.append(f"| {r['suite']} | {r['agent']} | {r['versus_centre']} "
+                     f"{r['versus_value']:.1f} (n={r['n_versus']}) | {r['agent_centre']} "
+                     f"{r['agent_value']:.1f} (n={r['n_agent']}) | {diff} | {r['interval']} | "
+                     f"{r['separation']} |")
     return lines
 
 

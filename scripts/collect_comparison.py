@@ -2,7 +2,8 @@
 (train.csv, eval.csv, config.yaml, meta.json, summary.json, curves.png, and the sweep's
 console log of it), `alda analyze` of each run's final checkpoint, its final checkpoint on
 the benchmark's own data where given (--colors, --videos: official_eval.csv), and
-`alda report` over every run the results folder holds, collected now or before.
+`alda report` over every run the results folder holds, collected now or before (with
+`--versus alda` once an ALDA run is among them).
 
     MUJOCO_GL=egl .venv/bin/python scripts/collect_comparison.py \\
         runs/comparison_cartpole docs/results/comparison_cartpole --frames 1000 \\
@@ -159,7 +160,12 @@ def main() -> int:
             official_eval(run, dest, args.colors, args.videos)
     collected = sorted(r for r in args.out.glob("*") if (r / "summary.json").is_file())
     if collected:
-        alda("report", *map(str, collected), "--out", str(args.out / "report"))
+        from alda.report import load_run
+
+        # ALDA against each baseline, as the study reads it, once an ALDA run is in.
+        versus = (["--versus", "alda"] if any(load_run(r).agent == "alda" for r in collected)
+                  else [])
+        alda("report", *map(str, collected), "--out", str(args.out / "report"), *versus)
     official_table(args.out)
     print(f"{len(done)} of {len(runs)} runs collected into {args.out} ({len(collected)} "
           "there in all)")

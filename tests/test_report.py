@@ -20,6 +20,7 @@ from alda.errors import AldaError
 from alda.report import (
     bootstrap_ci,
     curve,
+    difference,
     final_table,
     finals_past,
     group,
@@ -28,6 +29,7 @@ from alda.report import (
     load_run,
     plot_task,
     report,
+    separation,
 )
 
 # Student-t 97.5% quantiles for 1, 2 and 3 degrees of freedom, as printed in t tables.
@@ -356,3 +358,78 @@ def test_svea_runs_are_named_by_their_augmentation_and_unknown_agents_by_name(tm
     assert load_run(make_run(tmp_path, "a", {"train": 1.0})).agent == "alda"
     assert load_run(make_run(tmp_path, "x", {"train": 1.0}, agent="someones_ppo")).agent \
         == "someones_ppo"
+
+
+def test_difference_of_two_groups_hand_worked():
+    # n = 3 vs 2, Welch: means 783.33 and 350, variances 15,833.3 and 5,000 (ddof=1), so
+    # se^2 = 15,833.3 / 3 + 5,000 / 2 = 7,777.8 and df = se^4 / ((5,277.8^2) / 2 + 2,500^2)
+    # = 2.998; t(0.975, 2.998) = 3.1830 (scipy's ttest_ind(equal_var=False) gives the
+    # same interval, [152.57, 714.10]).
+    a, b = [800.0, 650.0, 900.0], [300.0, 400.0]
+    se2 = np.var(a, ddof=1) / 3 + np.var(b, ddof=1) / 2
+    assert se2 == pytest.approx(7777.78, abs=0.01)
+    centre, lo, hi, label = difference(a, b)
+    assert centre == pytest.approx(433.333, abs=1e-3)
+    assert (lo, hi) == pytest.approx((152.567, 714.100), abs=1e-3)
+    assert (hi - centre) / math.sqrt(se2) == pytest.approx(3.1830, abs=1e-3)
+    assert label == "difference of means, 95% Welch t-interval, n=3 vs 2"
+    assert separation(lo, hi) == "above" and separation(-hi, -lo) == "below"
+    # Equal spreads and sizes: Welch's df is 2 (n - 1) = 4, t = 2.7764; 3 vs 3 runs of sd 1
+    # one apart: 1 +- 2.7764 sqrt(2 / 3) = [-1.267, 3.267], which holds 0.
+    centre, lo, hi, _ = difference([2.0, 3.0, 4.0], [1.0, 2.0, 3.0])
+    assert (centre, lo, hi) == pytest.approx((1.0, 1 - 2.26692, 1 + 2.26692), abs=1e-4)
+    assert separation(lo, hi) == "not separated"
+    # Both constant: a zero-width interval at the difference, not nan.
+    assert difference([5.0, 5.0], [3.0, 3.0, 3.0])[:3] == (2.0, 2.0, 2.0)
+    # One run in a group: the difference, no interval.
+    centre, lo, hi, label = difference([900.0], [300.0, 400.0])
+    assert centre == 550.0 and math.isnan(lo) and label == "n=1 vs 2, no interval"
+    assert separation(lo, hi) == "no interval"
+
+
+def test_difference_from_five_runs_each_bootstraps_the_iqms_per_group():
+    # IQMs: a's middle of [1, 2, 3, 4, 100] is (2 + 3 + 4) / 3 = 3; b's of [0, 0, 1, 1, 1]
+    # is 2 / 3. The interval is the percentile interval of IQM(a*) - IQM(b*) over
+    # resamples drawn per group from the seeded generator, a's first.
+    a, b = np.array([1.0, 2.0, 3.0, 4.0, 100.0]), np.array([0.0, 0.0, 1.0, 1.0, 1.0])
+    rng = np.random.default_rng(5)
+    ia, ib = rng.integers(0, 5, size=(300, 5)), rng.integers(0, 5, size=(300, 5))
+    diffs = trim_mean(a[ia], 0.25, axis=1) - trim_mean(b[ib], 0.25, axis=1)
+    centre, lo, hi, label = difference(a, b, reps=300, seed=5)
+    assert centre == pytest.approx(3.0 - 2.0 / 3.0)
+    assert (lo, hi) == pytest.approx(tuple(np.quantile(diffs, [0.025, 0.975])))
+    assert label == "difference of IQMs, 95% bootstrap CI, n=5 vs 5"
+
+
+def test_report_versus_an_agent_tables_each_difference(tmp_path, capsys):
+    for s, v in zip((1, 2, 3), (800.0, 650.0, 900.0)):
+        make_run(tmp_path / "sweep", f"alda_{s}", {"train": v, "color_hard": v - 100},
+                 seed=s)
+    for s, v in zip((1, 2), (300.0, 400.0)):
+        make_run(tmp_path / "sweep", f"sac_{s}", {"train": v, "color_hard": v}, agent="sac",
+                 seed=s)
+    make_run(tmp_path / "sweep", "qlae_1", {"color_hard": 700.0}, agent="qlae")
+    out = tmp_path / "r"
+    assert main(["report", str(tmp_path / "sweep"), "--out", str(out), "--versus", "alda",
+                 "--reps", "200"]) == 0
+    printed = capsys.readouterr().out
+    with open(out / "versus.csv", newline="") as f:
+        rows = {(r["suite"], r["agent"]): r for r in csv.DictReader(f)}
+    assert set(rows) == {("train", "sac"), ("color_hard", "sac"), ("color_hard", "qlae")}
+    train = rows[("train", "sac")]
+    assert (train["difference"], train["ci_low"], train["ci_high"]) == \
+        ("433.33", "152.57", "714.10")
+    assert train["separation"] == "above" and train["n_versus"] == "3"
+    # color_hard: 683.33 - 350 with alda's values 100 lower; qlae has one run.
+    assert rows[("color_hard", "sac")]["difference"] == "333.33"
+    assert rows[("color_hard", "qlae")]["separation"] == "no interval"
+    assert rows[("color_hard", "qlae")]["difference"] == "-16.67"
+    assert "| train | sac | mean 783.3 (n=3) | mean 350.0 (n=2) | +433.3 [+152.6, +714.1] |" \
+        in printed
+    assert "versus.csv" in printed
+    # A group that is not there: one error naming the groups.
+    assert main(["report", str(tmp_path / "sweep"), "--out", str(tmp_path / "r2"),
+                 "--versus", "svea"]) == 2
+    err = capsys.readouterr().err
+    assert "--versus svea: no group of that name" in err and "alda, qlae, sac" in err
+    assert not (tmp_path / "r2").exists()
