@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import os
 import shutil
 import subprocess
@@ -98,8 +99,9 @@ def official_eval(run: Path, dest: Path, colors: Path | None, videos: Path | Non
 
 def official_table(out: Path) -> None:
     """out/official_eval.md: per agent and suite, every collected run's official return
-    at its final step, their centre and interval as alda report computes them, and n."""
-    from alda.report import agent_label, interval
+    at its final step, their centre and interval as alda report computes them, and n; once
+    ALDA is among them, ALDA's minus each other agent's, as `alda report --versus alda`."""
+    from alda.report import agent_label, difference, interval, separation
 
     values: dict[tuple[str, str], list[tuple[int, float]]] = defaultdict(list)
     for path in sorted(out.glob("*/official_eval.csv")):
@@ -123,6 +125,20 @@ def official_table(out: Path) -> None:
         shown = f"{centre:.1f}" + (f" [{lo:.1f}, {hi:.1f}]" if len(seeds) > 1 else "")
         per_seed = ", ".join(f"s{s} {v:.1f}" for s, v in seeds)
         lines.append(f"| {agent} | {suite} | {len(seeds)} | {shown} | {per_seed} |")
+    versus = [(agent, suite) for agent, suite in sorted(values)
+              if agent != "alda" and ("alda", suite) in values]
+    if versus:
+        lines += ["", "ALDA against each agent on this data: ALDA's return minus the agent's, "
+                  "with the 95% interval of the difference as report.md's (Welch "
+                  "t-interval of the means below 5 runs a group).", "",
+                  "| suite | agent | difference [95% interval] | interval | separated |",
+                  "|---|---|---|---|---|"]
+        for agent, suite in versus:
+            centre, lo, hi, label = difference([v for _, v in values[("alda", suite)]],
+                                               [v for _, v in values[(agent, suite)]])
+            shown = f"{centre:+.1f}" + (f" [{lo:+.1f}, {hi:+.1f}]" if math.isfinite(lo) else "")
+            lines.append(f"| {suite} | {agent} | {shown} | {label} | "
+                         f"{separation(lo, hi)} |")
     (out / "official_eval.md").write_text("\n".join(lines) + "\n")
 
 

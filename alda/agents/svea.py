@@ -9,14 +9,14 @@ src/algorithms/svea.py, src/augmentations.py, src/arguments.py), at 64x64 instea
 Architecture (the benchmark's): a shared CNN of 11 3x3 convolutions of 32 filters (the
 first with stride 2) with ReLU, trained by the critic; per head a projection
 Linear + LayerNorm + Tanh to 100. The actor's and critics' MLPs are the shared SAC core's,
-with GELU where the benchmark's use ReLU (docs/agents.md). Every sampled stack is randomly shifted by up to 4 pixels
-(the benchmark's `random_shift`); the augmented view is `overlay` (images from a folder,
-the paper uses Places365, each randomly cropped, resized and flipped per batch as the
-benchmark's loader does) or `conv` (random convolution, no data needed; the variant the
-benchmark's release calls in its SVEA critic update). With `none`
-there is no augmented view, only the random shift: the paper's "SVEA (color easy)",
-which trains on `env.train_suite=color_easy` as its weaker augmentation instead of the
-overlay (the critic's loss is then (alpha + beta) times the clean view's).
+with GELU where the benchmark's use ReLU (docs/agents.md). Every sampled stack is randomly
+shifted by up to 4 pixels (the benchmark's `random_shift`); the augmented view is
+`overlay` (images from a folder, the paper uses Places365, each randomly cropped, resized
+and flipped per batch as the benchmark's loader does) or `conv` (random convolution, no
+data needed; the variant the benchmark's release calls in its SVEA critic update). With
+`none` there is no augmented view, only the random shift: the paper's "SVEA (color
+easy)", which trains on `env.train_suite=color_easy` as its weaker augmentation instead
+of the overlay (the critic's loss is then (alpha + beta) times the clean view's).
 """
 
 from __future__ import annotations
