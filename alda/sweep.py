@@ -515,9 +515,11 @@ def check_root(root: Path, sweep: Sweep) -> None:
     saved = root / "sweep.yaml"
     if saved.is_file():
         if hashlib.sha256(saved.read_bytes()).hexdigest() != sweep.digest:
-            raise AldaError(f"{root} holds the runs of another sweep file ({saved} differs "
-                            "from this one); use another --out, or the sweep file it was "
-                            "started with")
+            changed = changed_keys(saved.read_text(errors="replace"), sweep.text)
+            if changed:  # comments and layout may change; what the file says may not
+                raise AldaError(f"{root} holds the runs of another sweep file ({saved} "
+                                f"differs from this one in {', '.join(changed)}); use "
+                                "another --out, or the sweep file it was started with")
         return
     if root.is_dir():
         names = {r.name for r in sweep.runs}
@@ -526,6 +528,20 @@ def check_root(root: Path, sweep: Sweep) -> None:
         if foreign:
             raise AldaError(f"{root} already holds other files ({', '.join(sorted(foreign)[:3])}"
                             "); a sweep needs its own --out folder")
+
+
+def changed_keys(saved: str, given: str) -> list[str]:
+    """The top-level keys whose values differ between two sweep files' texts (["the whole
+    file"] where the saved one does not parse to a mapping); [] where they say the same
+    and differ only in comments or layout."""
+    try:
+        a = yaml.safe_load(saved)
+    except yaml.YAMLError:
+        return ["the whole file"]
+    b = yaml.safe_load(given)
+    if not isinstance(a, dict) or not isinstance(b, dict):
+        return [] if a == b else ["the whole file"]
+    return sorted(str(k) for k in set(a) | set(b) if a.get(k) != b.get(k))
 
 
 def check_resources(sweep: Sweep, nodes: list[dict[str, float]]) -> None:

@@ -308,6 +308,13 @@ def test_a_root_of_another_sweep_is_refused(tmp_path):
     (root / "sweep.yaml").write_text("name: other\n")
     with pytest.raises(AldaError, match="holds the runs of another sweep file"):
         check_root(root, load_sweep(write(tmp_path, BASE)))
+    # Comments and layout may change under a sweep; a value may not, and the error names
+    # the keys that changed.
+    (root / "sweep.yaml").write_text("# started with this comment\n" + BASE.replace(": ", ":  "))
+    check_root(root, load_sweep(write(tmp_path, BASE)))
+    (root / "sweep.yaml").write_text(BASE.replace("seeds: [1]", "seeds: [1, 2]"))
+    with pytest.raises(AldaError, match=r"differs from this one in seeds\)"):
+        check_root(root, load_sweep(write(tmp_path, BASE)))
     (root / "sweep.yaml").unlink()
     (root / "my-notes").mkdir()
     with pytest.raises(AldaError, match="already holds other files"):
