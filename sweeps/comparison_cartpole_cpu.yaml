@@ -20,7 +20,8 @@
 # Per agent:
 # - svea: agent.augmentation=conv (random convolution): no image set is available here
 #   that is not drawn from the evaluation suites, so these runs are "SVEA (conv)", not
-#   the paper's Places365 overlay.
+#   the paper's Places365 overlay. Random conv is SVEA's other published variant and the
+#   one the benchmark's release calls in its SVEA critic update (src/algorithms/svea.py).
 # - darla: stage 1's random-action frames are part of the 16,000 steps, a tenth of them
 #   (1,600) as at paper scale (50,000 of 500,000); its beta-VAE takes 64 passes over
 #   them (agent.vae_updates null: 1,600 updates of 64 frames), the paper-scale preset's
