@@ -406,8 +406,7 @@ def versus_table(finals: list[dict[str, Any]], versus: str, reps: int = 2000,
                      "agent": r["agent"], "n_versus": mine["n"], "n_agent": r["n"],
                      "at_step_versus": mine["at_step"], "at_step_agent": r["at_step"],
                      "versus_value": mine[stat], "agent_value": r[stat],
-                     "versus_centre": stat.upper() if stat == "iqm" else stat,
-                     "agent_centre": stat.upper() if stat == "iqm" else stat,
+                     "statistic": stat.upper() if stat == "iqm" else stat,
                      "value": centre, "low": lo, "high": hi, "interval": label,
                      "separation": separation(lo, hi)})
     return rows
@@ -607,13 +606,13 @@ def _write_versus(path: Path, vs: list[dict[str, Any]]) -> None:
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["task", "suite", "versus", "agent", "n_versus", "n_agent",
-                    "at_step_versus", "at_step_agent", "versus_centre", "versus_value",
-                    "agent_centre", "agent_value", "difference", "ci_low", "ci_high",
+                    "at_step_versus", "at_step_agent", "statistic", "versus_value",
+                    "agent_value", "difference", "ci_low", "ci_high",
                     "interval", "separation"])
         for r in vs:
             w.writerow([r["task"], r["suite"], r["versus"], r["agent"], r["n_versus"],
                         r["n_agent"], _step(r["at_step_versus"]), _step(r["at_step_agent"]),
-                        r["versus_centre"], f"{r['versus_value']:.2f}", r["agent_centre"],
+                        r["statistic"], f"{r['versus_value']:.2f}",
                         f"{r['agent_value']:.2f}", f"{r['value']:.2f}", f"{r['low']:.2f}",
                         f"{r['high']:.2f}", r["interval"], r["separation"]])
 
@@ -701,8 +700,8 @@ def _versus_lines(vs: list[dict[str, Any]], versus: str) -> list[str]:
         if r["at_step_versus"] != r["at_step_agent"]:
             diff += (f" (at steps {_step(r['at_step_versus']) or 'each last'} and "
                      f"{_step(r['at_step_agent']) or 'each last'})")
-        lines.append(f"| {r['suite']} | {r['agent']} | {r['versus_centre']} "
-                     f"{r['versus_value']:.1f} (n={r['n_versus']}) | {r['agent_centre']} "
+        lines.append(f"| {r['suite']} | {r['agent']} | {r['statistic']} "
+                     f"{r['versus_value']:.1f} (n={r['n_versus']}) | {r['statistic']} "
                      f"{r['agent_value']:.1f} (n={r['n_agent']}) | {diff} | {r['interval']} | "
                      f"{r['separation']} |")
     return lines
