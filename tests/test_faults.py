@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_train import TINY, _cli, rows, stop_after_update
+from test_train import TINY, _cli, rows, same_agent, stop_after_update
 
 from alda.envs import make_env
 from alda.errors import AldaError
@@ -62,6 +62,9 @@ def test_restore_episode_continues_the_episode_bit_for_bit(suite):
         oa, ra, *_ = a.step(act)
         ob, rb, *_ = b.step(act)
         assert np.array_equal(oa, ob) and ra == rb
+        # Equal in layout too: a strided observation takes another conv kernel, whose
+        # rounding would part the resumed run from the uninterrupted one.
+        assert oa.flags.c_contiguous and ob.flags.c_contiguous
 
 
 def test_a_stop_mid_episode_resumes_inside_it_exactly(tmp_path, uninterrupted, capsys):
@@ -73,6 +76,7 @@ def test_a_stop_mid_episode_resumes_inside_it_exactly(tmp_path, uninterrupted, c
     assert "at step 58, episode 1, 18 steps into the episode" in capsys.readouterr().out
     same_rows(uninterrupted / "train.csv", tmp_path / "run" / "train.csv")
     same_rows(uninterrupted / "eval.csv", tmp_path / "run" / "eval.csv")
+    same_agent(uninterrupted, tmp_path / "run")
 
 
 def test_soak_random_kills_and_kills_inside_checkpoint_writes(tmp_path, uninterrupted):

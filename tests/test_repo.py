@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from test_train import TINY, rows, stop_after_update
+from test_train import TINY, rows, same_agent, stop_after_update
 from torch.distributions import Normal, kl_divergence
 
 from alda.agents import make
@@ -142,3 +142,4 @@ def test_a_run_stopped_mid_episode_resumes_with_its_filter_exactly(tmp_path):
         assert [{k: v for k, v in r.items() if k not in WALL} for r in a] == \
                [{k: v for k, v in r.items() if k not in WALL} for r in b], name
     assert "kl" in rows(tmp_path / "full" / "train.csv")[-1]
+    same_agent(tmp_path / "full", tmp_path / "run")

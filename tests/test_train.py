@@ -48,6 +48,30 @@ def rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def same_agent(a: Path, b: Path) -> None:
+    """The newest checkpoints of two runs hold the same agent (weights and optimiser
+    state) bit for bit: the CSVs' six digits would hide a difference in the last bits."""
+    def newest(run: Path) -> dict:
+        path = sorted((run / "checkpoints").glob("*.pt"))[-1]
+        return torch.load(path, weights_only=True)["agent"]
+
+    def walk(x, y, where: str) -> None:
+        if isinstance(x, dict):
+            assert x.keys() == y.keys(), where
+            for k in x:
+                walk(x[k], y[k], f"{where}/{k}")
+        elif isinstance(x, (list, tuple)):
+            assert len(x) == len(y), where
+            for i, (u, v) in enumerate(zip(x, y)):
+                walk(u, v, f"{where}[{i}]")
+        elif isinstance(x, torch.Tensor):
+            assert torch.equal(x, y), where
+        else:
+            assert x == y, where
+
+    walk(newest(a), newest(b), "agent")
+
+
 def test_tiny_run_writes_a_complete_run_directory(tmp_path):
     cfg = tiny("train.steps=80", "train.eval_every=40", "train.checkpoint_every=40",
                "train.analysis_frames=20", "note=Solve it with the learning preset.")

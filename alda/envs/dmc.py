@@ -421,7 +421,11 @@ class PixelDMC(gym.Env):
         return image
 
     def _stacked(self) -> np.ndarray:
-        return np.concatenate([f.transpose(2, 0, 1) for f in self._frames], axis=0)
+        # np.concatenate keeps its inputs' memory order, here HxWxC: made C-contiguous so
+        # that a fresh episode, one restored from a checkpoint and a replay sample reach the
+        # conv in one layout (a strided input takes another kernel, rounding differently).
+        return np.ascontiguousarray(
+            np.concatenate([f.transpose(2, 0, 1) for f in self._frames], axis=0))
 
     def _info(self, time_step) -> dict[str, Any]:
         return {
