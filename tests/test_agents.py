@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from test_train import same_agent, stop_after_update
 
 from alda.agents import AGENTS, load_agent, make
 from alda.analysis import analyze
@@ -75,13 +76,18 @@ def test_critic_gradient_reaches_the_encoder_in_alda_cg_and_not_in_alda():
     assert not all(torch.equal(a, b) for a, b in zip(before, cg.encoder.parameters()))
 
 
+def tiny_run(name: str, *extra: str) -> list[str]:
+    """A run of agent `name` in seconds: 40 agent steps an episode, a checkpoint every 20."""
+    return [f"agent_name={name}", "env.action_repeat=25", "train.seed_steps=20",
+            "train.seed_updates=1", "train.batch_size=4", "train.eval_episodes=0",
+            "train.log_every=10", "train.threads=1", "train.checkpoint_every=20",
+            "train.analysis_frames=0", *AGENTS[name].tiny_settings, *extra]
+
+
 @pytest.mark.parametrize("name", BUILT_IN)
 def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     assert name in AGENTS
-    common = [f"agent_name={name}", "env.action_repeat=25", "train.seed_steps=20",
-              "train.seed_updates=1", "train.batch_size=4", "train.eval_episodes=0",
-              "train.log_every=10", "train.threads=1", "train.checkpoint_every=20",
-              "train.analysis_frames=0", *AGENTS[name].tiny_settings]
+    common = tiny_run(name)
     run = tmp_path / name
     Trainer(make_config("cpu", common + ["train.steps=21"]), run, quiet=True).run()
     cfg = make_config("cpu", common + ["train.steps=22"])
@@ -98,6 +104,20 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     summary = analyze(loaded.agent.eval(), env, tmp_path / "analysis", frames=50, quiet=True)
     assert "disentanglement.csv" in summary["files"], summary["skipped"]
     assert set(summary["disentanglement"]) >= {"train/encoder_output"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_every_agent_stopped_mid_episode_resumes_bit_for_bit(tmp_path, name):
+    # The stop at step 25 is 5 steps into the second episode, after the checkpoint at 20,
+    # so the resumed run first acts on an observation restored from its checkpoint.
+    common = tiny_run(name, "train.steps=30", "train.deterministic=true")
+    Trainer(make_config("cpu", common), tmp_path / "full", quiet=True).run()
+    t = Trainer(make_config("cpu", common), tmp_path / "run", quiet=True)
+    stop_after_update(t, 25)
+    assert t.run()["stopped"]
+    Trainer(make_config("cpu", common), tmp_path / "run", resume=True, quiet=True).run()
+    same_agent(tmp_path / "full", tmp_path / "run")
 
 
 def test_qlae_quantises_by_argmin_and_its_two_losses_train_codebook_and_encoder():
