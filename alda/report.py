@@ -461,6 +461,21 @@ def disentanglement_table(groups: dict[str, dict[str, list[Run]]]) -> list[dict[
     return rows
 
 
+def return_span(runs: list[Run], suites: list[str]) -> tuple[float, float]:
+    """The y-range of a report figure: every return a run evaluated on `suites` (the
+    random policy's included), padded by 5% of its width. A t-interval of 2 or 3 runs is
+    often wider than any return a run can give (t(0.975, 1) = 12.7), and an axis fitted
+    to it flattens every curve."""
+    values = [v for r in runs for s in suites for v in r.evals.get(s, {}).values()]
+    values += [v for v in (random_return(r, s) for r in runs for s in suites)
+               if v is not None]
+    if not values:
+        return 0.0, 1.0
+    low, high = min(values), max(values)
+    pad = 0.05 * (high - low) if high > low else max(1.0, 0.05 * abs(high))
+    return low - pad, high + pad
+
+
 def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 2000,
               seed: int = 0) -> Path:
     """A panel per suite: for each agent `interval`'s centre over runs at each common step
@@ -476,6 +491,7 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
                              sharey=True)
     described: list[str] = []
     legends: list[list[str]] = []
+    bands: list[float] = []  # the shaded intervals' lowest and highest points
     for ax, suite in zip(axes[0], suites):
         for agent, runs in agents.items():
             steps, centre, lo, hi, label = curve(runs, suite, reps, seed)
@@ -488,6 +504,7 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
             line, = ax.plot(steps, centre, marker="o", ms=3, label=f"{agent}: {what}")
             if n >= 2:
                 ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
+                bands += [float(np.min(lo)), float(np.max(hi))]
             finals = finals_past(runs, suite, int(steps[-1]))
             if finals:
                 ax.scatter(*zip(*finals), marker="x", s=24, color=line.get_color(),
@@ -500,6 +517,9 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
         ax.grid(alpha=0.3)
         legends.append(ax.get_legend_handles_labels()[1])
     axes[0, 0].set_ylabel("evaluation return (mean action)")
+    low, high = return_span(all_runs, suites)
+    axes[0, 0].set_ylim(low, high)  # shared by every panel
+    cut = bool(bands) and (min(bands) < low or max(bands) > high)
     # One legend where every panel draws the same; else each panel its own (n may differ).
     for ax in (axes[0] if any(lab != legends[-1] for lab in legends) else axes[0, -1:]):
         if ax.get_legend_handles_labels()[1]:
@@ -507,6 +527,9 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
     title = f"{task}: centre over runs, shaded its interval: " + "; ".join(described)
     if any("bootstrap" in d for d in described):
         title += f" (bootstrap: {reps} resamples, seed {seed})"
+    if cut:
+        title += ("; the y-axis spans the runs' own returns, and an interval wider than "
+                  "that (few runs) runs off it")
     fig.suptitle(textwrap.fill(title, int(14 * fig.get_figwidth())), fontsize=9)
     fig.tight_layout()
     path = out / f"{task}.png"

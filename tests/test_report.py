@@ -215,6 +215,36 @@ def test_figure_band_honours_the_seed_and_matches_the_table(tmp_path, monkeypatc
     assert "(bootstrap: 300 resamples, seed 3)" in title
 
 
+def test_figure_axis_spans_the_returns_not_a_few_runs_interval(tmp_path, monkeypatch):
+    """Two runs far apart give a t-interval (t(0.975, 1) = 12.7) far wider than any
+    return: the shared y-axis spans the runs' returns and the random policy's, padded by
+    5%, and the title says the band runs off it. Bands inside that span say nothing."""
+    figures = []
+    save = matplotlib.figure.Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        figures.append(fig)
+        return save(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    # Returns at steps 0, 1000, 2000: 100/3, 200/3, 100 and 300, 600, 900; random 250.
+    wide = [load_run(make_run(tmp_path, f"sac_{s}", {"train": v}, agent="sac", seed=s))
+            for s, v in ((1, 100.0), (2, 900.0))]
+    plot_task("cartpole-balance", group(wide)["cartpole-balance"], tmp_path)
+    fig = figures[-1]
+    pad = 0.05 * (900.0 - 100.0 / 3)
+    assert fig.axes[0].get_ylim() == pytest.approx((100.0 / 3 - pad, 900.0 + pad))
+    band = next(c for c in fig.axes[0].collections if isinstance(c, PolyCollection))
+    assert band.get_paths()[0].vertices[:, 1].max() > 900.0 + pad  # the band is cut
+    assert "runs off it" in " ".join(fig.get_suptitle().split())
+    # Close runs: the band lies inside the returns' span, and the title has no note.
+    close = [load_run(make_run(tmp_path / "b", f"sac_{s}", {"train": v}, agent="sac",
+                               seed=s, steps=(0, 1000, 2000, 3000)))
+             for s, v in ((1, 500.0), (2, 501.0), (3, 502.0))]
+    plot_task("cartpole-balance", group(close)["cartpole-balance"], tmp_path)
+    assert "runs off it" not in " ".join(figures[-1].get_suptitle().split())
+
+
 def test_runs_stopped_at_different_steps_keep_their_last_evaluations(tmp_path):
     """Time-limited runs: the curve stops at the last step all runs share; the later last
     evaluations come back one by one, in environment steps (action repeat 8)."""
