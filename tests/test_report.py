@@ -175,18 +175,24 @@ def test_four_runs_report_the_mean_and_the_iqm_beside_it(tmp_path):
             "is of the mean) | 95% t-interval of the mean, n=4 |") in text
 
 
-def test_figure_band_honours_the_seed_and_matches_the_table(tmp_path, monkeypatch):
-    """Five runs: the figure's band is the bootstrap CI of the IQM drawn with the report's
-    seed, the same interval as the table's at the common last step; legend and title name
-    the interval and n."""
-    figures = []
+@pytest.fixture
+def figures(monkeypatch) -> list:
+    """Every matplotlib figure saved while the test runs, kept open to be read."""
+    kept = []
     save = matplotlib.figure.Figure.savefig
 
     def keep(fig, *args, **kwargs):
-        figures.append(fig)
+        kept.append(fig)
         return save(fig, *args, **kwargs)
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    return kept
+
+
+def test_figure_band_honours_the_seed_and_matches_the_table(tmp_path, figures):
+    """Five runs: the figure's band is the bootstrap CI of the IQM drawn with the report's
+    seed, the same interval as the table's at the common last step; legend and title name
+    the interval and n."""
     paths = [make_run(tmp_path, f"alda_{s}", {"train": v}, seed=s)
              for s, v in zip(range(1, 6), (100.0, 200.0, 300.0, 400.0, 1000.0))]
     paths += [make_run(tmp_path, f"sac_{s}", {"train": v}, agent="sac", seed=s)
@@ -215,18 +221,10 @@ def test_figure_band_honours_the_seed_and_matches_the_table(tmp_path, monkeypatc
     assert "(bootstrap: 300 resamples, seed 3)" in title
 
 
-def test_figure_axis_spans_the_returns_not_a_few_runs_interval(tmp_path, monkeypatch):
+def test_figure_axis_spans_the_returns_not_a_few_runs_interval(tmp_path, figures):
     """Two runs far apart give a t-interval (t(0.975, 1) = 12.7) far wider than any
     return: the shared y-axis spans the runs' returns and the random policy's, padded by
     5%, and the title says the band runs off it. Bands inside that span say nothing."""
-    figures = []
-    save = matplotlib.figure.Figure.savefig
-
-    def keep(fig, *args, **kwargs):
-        figures.append(fig)
-        return save(fig, *args, **kwargs)
-
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
     # Returns at steps 0, 1000, 2000: 100/3, 200/3, 100 and 300, 600, 900; random 250.
     wide = [load_run(make_run(tmp_path, f"sac_{s}", {"train": v}, agent="sac", seed=s))
             for s, v in ((1, 100.0), (2, 900.0))]
