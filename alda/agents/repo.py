@@ -194,7 +194,7 @@ class RePo(Agent):
                  config: RePoConfig | None = None):
         super().__init__(obs_shape, action_dim, config or RePoConfig())
         c = self.config
-        self.encoder = FrameEncoder(obs_shape[-1])
+        self.encoder = self.make_encoder(obs_shape)
         self.rssm = RSSM(action_dim, self.encoder.dim, c.belief_size, c.state_size,
                          c.hidden_size)
         feature = c.belief_size + c.state_size
@@ -209,6 +209,11 @@ class RePo(Agent):
         self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=c.value_lr)
         self.beta_optimizer = torch.optim.Adam([self.log_beta], lr=c.beta_lr)
         self._filter: tuple[torch.Tensor, ...] | None = None
+
+    def make_encoder(self, obs_shape: tuple[int, ...]) -> nn.Module:
+        """The observation encoder (a module with its output width as `dim`): the
+        release's frame encoder; the state control replaces it, as `embed`."""
+        return FrameEncoder(obs_shape[-1])
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"model": self.model_optimizer, "actor": self.actor_optimizer,
@@ -244,8 +249,7 @@ class RePo(Agent):
             self._filter = self.rssm.zeros(x.shape[0], self.action_dim, self.device)
         belief, state, action = self._filter
         belief = self.rssm.next_belief(belief, state, action)
-        post = self.rssm.posterior(belief, self.fast.run(self.encoder, x[:, -3:],
-                                                         compiled=False))
+        post = self.rssm.posterior(belief, self.embed(x, compiled=False))
         state = post.rsample() if sample else post.mean
         feature = torch.cat([belief, state], -1)
         if sample:
@@ -256,6 +260,12 @@ class RePo(Agent):
         a = action.cpu().numpy()
         return a[0] if single else a
 
+    def embed(self, obs: torch.Tensor, compiled: bool = True) -> torch.Tensor:
+        """Embeddings (N, dim) of the newest frame of each observation (N, 3k, H, W), or
+        of single frames (N, 3, H, W). With `make_encoder`, the one place that reads
+        observations: the state control (scripts/state_repo_control.py) replaces both."""
+        return self.fast.run(self.encoder, obs[:, -3:], compiled=compiled)
+
     # ---------------------------------------------------------------- learning
     def observe(self, seq: SequenceBatch) -> dict[str, torch.Tensor]:
         """Run the filter over sequences (time first inside): beliefs, posterior samples,
@@ -263,7 +273,7 @@ class RePo(Agent):
         stretch's start and at every reset frame."""
         frames = seq.frames.transpose(0, 1)  # (L, B, 3, H, W)
         length, b = frames.shape[:2]
-        embed = self.fast.run(self.encoder, frames.flatten(0, 1)).view(length, b, -1)
+        embed = self.embed(frames.flatten(0, 1)).view(length, b, -1)
         is_first = seq.is_first.transpose(0, 1).float()[..., None]
         actions = seq.action.transpose(0, 1)
         belief, state, prev_action = self.rssm.zeros(b, self.action_dim, self.device)
