@@ -16,6 +16,11 @@ learns) or by its learning at this budget of updates (then this stays low too).
 1,000: the release repeats each action twice and trains every 500 agent steps).
 
     MUJOCO_GL=egl .venv/bin/python scripts/state_repo_control.py --out runs/state_repo_s1
+    MUJOCO_GL=egl .venv/bin/python scripts/state_repo_control.py --resume runs/state_repo_s1
+
+SIGTERM stops it at the next episode's end with a checkpoint; --resume continues exactly.
+The states do not make it cheap: the imagination from 2,500 start states, not the encoder,
+is most of an update (9-10 s on a Zen 3 EPYC core shared with a training run).
 """
 
 from __future__ import annotations
@@ -23,7 +28,9 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +39,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from alda.agents.repo import RePo, RePoConfig
+from alda.checkpoint import load_checkpoint, save_checkpoint
 from alda.envs.rendering import import_suite
 from alda.replay import SequenceBatch
 
@@ -92,6 +100,18 @@ class StateSequences:
         self.has_next[self.total] = False
         self.total += 1
 
+    _ARRAYS = ("states", "actions", "rewards", "is_first", "has_next")
+
+    def state_dict(self) -> dict:
+        state = {k: torch.from_numpy(getattr(self, k)[:self.total].copy()) for k in self._ARRAYS}
+        return {**state, "rng": json.dumps(self.rng.bit_generator.state)}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.total = len(d["states"])
+        for k in self._ARRAYS:
+            getattr(self, k)[:self.total] = d[k].numpy()
+        self.rng.bit_generator.state = json.loads(d["rng"])
+
     def sample_sequences(self, batch_size: int, length: int) -> SequenceBatch:
         start = self.rng.integers(0, self.total - length + 1, size=batch_size)
         pos = start[:, None] + np.arange(length)[None, :]
@@ -116,6 +136,16 @@ class Cartpole:
     def _state(ts) -> np.ndarray:
         return np.concatenate([np.ravel(v) for v in ts.observation.values()]).astype(np.float32)
 
+    def random_state(self) -> str:
+        """The generator that draws each episode's initial state, as JSON."""
+        name, keys, pos, has_gauss, cached = self.env.task.random.get_state()
+        return json.dumps([name, keys.tolist(), pos, has_gauss, cached])
+
+    def load_random_state(self, saved: str) -> None:
+        name, keys, pos, has_gauss, cached = json.loads(saved)
+        self.env.task.random.set_state((name, np.array(keys, np.uint32), pos, has_gauss,
+                                        cached))
+
     def reset(self) -> np.ndarray:
         return self._state(self.env.reset())
 
@@ -126,12 +156,13 @@ class Cartpole:
             total += ts.reward or 0.0
             if ts.last():
                 break
-        return self._state(ts), total, ts.last()
+        return self._state(ts), float(total), ts.last()
 
 
 def evaluate(agent: StateRePo, env: Cartpole, episodes: int) -> list[float]:
-    """Returns of the mean action (the filter runs over each episode, as in acting)."""
-    returns = []
+    """Returns of the mean action (the filter runs over each episode, as in acting); the
+    training episode's filter is kept across it."""
+    returns, kept = [], agent.episode_state()
     for _ in range(episodes):
         state, done, ret = env.reset(), False, 0.0
         agent.reset()
@@ -139,72 +170,143 @@ def evaluate(agent: StateRePo, env: Cartpole, episodes: int) -> list[float]:
             state, reward, done = env.step(agent.act(state, sample=False))
             ret += reward
         returns.append(ret)
+    agent.load_episode_state(kept)
     return returns
 
 
-def run(args: argparse.Namespace, config: RePoConfig | None = None) -> list[dict]:
-    """The control: eval.csv (one row per evaluation, with the mean of the update
-    metrics since the last one) and config.json in the new directory `args.out`.
-    `config` replaces the agent's (the release's values with the schedule's options)."""
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
-    config = config or RePoConfig(train_every=args.train_every, train_steps=args.train_steps)
-    config.validate()
-    agent = StateRePo((STATE_DIM,), ACTION_DIM, config)
-    env, eval_env = Cartpole(args.seed, args.action_repeat), Cartpole(args.seed + 1000,
-                                                                      args.action_repeat)
-    episode = -(-1000 // args.action_repeat)  # agent steps in cartpole's 1,000 simulator steps
-    replay = StateSequences(args.steps + args.steps // episode + 2, args.seed)  # + reset rows
-    out = Path(args.out)
-    out.mkdir(parents=True)  # never into an earlier control's directory
-    (out / "config.json").write_text(json.dumps(vars(args), indent=1))
-    rows: list[dict] = []
-    t0, updates, window = time.time(), 0, []
+class Control:
+    """One control run in its directory: eval.csv (a row per evaluation, with the mean
+    training return and update metrics since the last), config.json, and checkpoint.pt,
+    written at an episode's end every `checkpoint_every` steps and when asked to stop, from
+    which `resume` continues exactly (networks, optimisers, buffer and every generator)."""
 
-    def log_eval(step: int) -> None:
-        returns = evaluate(agent, eval_env, args.eval_episodes)
+    def __init__(self, args: argparse.Namespace, config: RePoConfig | None = None):
+        self.args, self.out = args, Path(args.out)
+        torch.manual_seed(args.seed)
+        self.rng = np.random.default_rng(args.seed)
+        self.config = config or RePoConfig(train_every=args.train_every,
+                                           train_steps=args.train_steps)
+        self.config.validate()
+        self.agent = StateRePo((STATE_DIM,), ACTION_DIM, self.config)
+        self.env = Cartpole(args.seed, args.action_repeat)
+        self.eval_env = Cartpole(args.seed + 1000, args.action_repeat)
+        episode = -(-1000 // args.action_repeat)  # agent steps in 1,000 simulator steps
+        self.replay = StateSequences(args.steps + args.steps // episode + 2, args.seed)
+        self.step, self.updates, self.minutes = 0, 0, 0.0
+        self.rows: list[dict] = []
+        self.window: list[dict] = []  # update metrics since the last evaluation
+        self.returns: list[float] = []  # training episodes' returns since then
+
+    # ------------------------------------------------------------ checkpoints
+    def save(self) -> None:
+        save_checkpoint(self.out / "checkpoint.pt", {
+            "step": self.step, "config": vars(self.args), "updates": self.updates,
+            "minutes": self.minutes, "rows": self.rows, "window": self.window,
+            "returns": self.returns, "agent": self.agent.train_state(),
+            "replay": self.replay.state_dict(), "rng": json.dumps(self.rng.bit_generator.state),
+            "torch_rng": torch.get_rng_state(), "env_rng": self.env.random_state(),
+            "eval_env_rng": self.eval_env.random_state()})
+
+    def load(self) -> None:
+        c = load_checkpoint(self.out / "checkpoint.pt")
+        self.step, self.updates, self.minutes = c["step"], c["updates"], c["minutes"]
+        self.rows, self.window, self.returns = c["rows"], c["window"], c["returns"]
+        self.agent.load_train_state(c["agent"])
+        self.replay.load_state_dict(c["replay"])
+        self.rng.bit_generator.state = json.loads(c["rng"])
+        torch.set_rng_state(c["torch_rng"])
+        self.env.load_random_state(c["env_rng"])
+        self.eval_env.load_random_state(c["eval_env_rng"])
+
+    # --------------------------------------------------------------- the run
+    def evaluate(self, minutes: float) -> None:
+        a = self.args
+        returns = evaluate(self.agent, self.eval_env, a.eval_episodes)
+        window = self.window
         metrics = {k: float(np.mean([m[k] for m in window])) for k in window[0]} if window else {}
-        rows.append({"step": step, "updates": updates, "return": float(np.mean(returns)),
-                     "return_std": float(np.std(returns)), "minutes": (time.time() - t0) / 60,
-                     **metrics})
-        window.clear()
-        with open(out / "eval.csv", "w", newline="") as f:
-            fields = list(dict.fromkeys(k for row in rows for k in row))
-            writer = csv.DictWriter(f, fieldnames=fields)
+        self.rows.append({
+            "step": self.step, "updates": self.updates, "return": float(np.mean(returns)),
+            "return_std": float(np.std(returns)),
+            "train_return": float(np.mean(self.returns)) if self.returns else float("nan"),
+            "minutes": minutes, **metrics})
+        self.window, self.returns = [], []
+        with open(self.out / "eval.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(dict.fromkeys(
+                k for row in self.rows for k in row)))
             writer.writeheader()
-            writer.writerows(rows)
-        eta = (time.time() - t0) / max(step, 1) * (args.steps - step) / 60
-        print(f"step {step}/{args.steps} | {updates} updates | eval return "
-              f"{rows[-1]['return']:.1f} +- {rows[-1]['return_std']:.1f} | "
-              f"{rows[-1]['minutes']:.1f} min | ETA {eta:.0f} min", flush=True)
+            writer.writerows(self.rows)
 
-    state = env.reset()
-    replay.add_first(state)
-    agent.reset()
-    log_eval(0)
-    for step in range(args.steps):
-        if step < args.seed_steps:
-            action = rng.uniform(-1.0, 1.0, ACTION_DIM).astype(np.float32)
-        else:
-            action = agent.act(state, sample=True)
-            metrics = agent.update(replay, step)  # at step t on transitions 0..t-1
-            if metrics:
-                updates += config.train_steps
-                window.append(metrics)
-        state, reward, done = env.step(action)
-        replay.add(action, reward, state)
-        if done:  # a time limit: a new episode, its filter from zeros
-            state = env.reset()
-            replay.add_first(state)
-            agent.reset()
-        if (step + 1) % args.eval_every == 0:
-            log_eval(step + 1)
-    return rows
+    def train(self, stop: Callable[[], bool] = lambda: False) -> list[dict]:
+        """Run to `args.steps` (or, when `stop()` turns true, to the next episode's end,
+        checkpointed). Returns the evaluation rows."""
+        a, agent, replay = self.args, self.agent, self.replay
+        t0, first, last_saved, base = time.time(), self.step, self.step, self.minutes
+        if self.step == 0:
+            self.evaluate(0.0)
+        episode_return, new_episode = 0.0, True
+        while self.step < a.steps:
+            if new_episode:  # a time limit (cartpole never terminates): the filter restarts
+                state = self.env.reset()
+                replay.add_first(state)
+                agent.reset()
+                episode_return, new_episode = 0.0, False
+            if self.step < a.seed_steps:
+                action = self.rng.uniform(-1.0, 1.0, ACTION_DIM).astype(np.float32)
+            else:
+                action = agent.act(state, sample=True)
+                metrics = agent.update(replay, self.step)  # at step t on transitions < t
+                if metrics:
+                    self.updates += self.config.train_steps
+                    self.window.append(metrics)
+            state, reward, done = self.env.step(action)
+            replay.add(action, reward, state)
+            episode_return += reward
+            self.step += 1
+            minutes = base + (time.time() - t0) / 60
+            if self.step % a.eval_every == 0 or self.step == a.steps:
+                self.evaluate(minutes)
+                rate = (self.step - first) / max(time.time() - t0, 1e-9)
+                row = self.rows[-1]
+                print(f"step {self.step}/{a.steps} | {self.updates} updates | eval return "
+                      f"{row['return']:.1f} +- {row['return_std']:.1f} | training episodes "
+                      f"{row['train_return']:.1f} | {rate:.2f} steps/s | {minutes:.1f} min | "
+                      f"ETA {(a.steps - self.step) / rate / 60:.0f} min", flush=True)
+            if done:
+                self.returns.append(episode_return)
+                new_episode = True
+            if done or self.step == a.steps:  # checkpoints at an episode's end, and the last
+                stopping = stop()
+                if stopping or self.step - last_saved >= a.checkpoint_every \
+                        or self.step == a.steps:
+                    self.minutes = minutes
+                    self.save()
+                    last_saved = self.step
+                    if stopping and self.step < a.steps:
+                        print(f"stopped at step {self.step}, checkpointed: resume with "
+                              f"--resume {self.out}", flush=True)
+                        break
+        return self.rows
+
+
+def start(args: argparse.Namespace, config: RePoConfig | None = None) -> Control:
+    """A new control in the new directory `args.out` (never an earlier control's)."""
+    Path(args.out).mkdir(parents=True)
+    (Path(args.out) / "config.json").write_text(json.dumps(vars(args), indent=1))
+    return Control(args, config)
+
+
+def resume(out: str | Path, config: RePoConfig | None = None) -> Control:
+    """The control in `out`, from its checkpoint."""
+    args = argparse.Namespace(**json.loads((Path(out) / "config.json").read_text()))
+    control = Control(args, config)
+    control.load()
+    return control
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", required=True, help="new directory for eval.csv and config.json")
+    p.add_argument("--out", help="new directory for eval.csv, config.json, checkpoint.pt")
+    p.add_argument("--resume", metavar="DIR", help="continue the control in DIR")
     p.add_argument("--steps", type=int, default=16000, help="agent steps")
     p.add_argument("--action-repeat", type=int, default=8)
     p.add_argument("--seed-steps", type=int, default=1000, help="random-action steps")
@@ -212,17 +314,26 @@ def main() -> None:
     p.add_argument("--train-steps", type=int, default=100, help="updates per burst")
     p.add_argument("--eval-every", type=int, default=2000)
     p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--checkpoint-every", type=int, default=500)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
-    if Path(args.out).exists():
+    if (args.out is None) == (args.resume is None):
+        p.error("give --out DIR (a new control) or --resume DIR (an interrupted one)")
+    if args.resume:
+        if not (Path(args.resume) / "checkpoint.pt").is_file():
+            p.error(f"{args.resume} holds no checkpoint.pt to resume from")
+    elif Path(args.out).exists():
         p.error(f"{args.out} exists: give a new directory (an earlier control's results "
                 "are never overwritten)")
-    if args.seed_steps < RePoConfig().sequence_length:
+    elif args.seed_steps < RePoConfig().sequence_length:
         p.error(f"--seed-steps must be at least the sequence length "
                 f"({RePoConfig().sequence_length})")
-    torch.set_num_threads(args.threads)
-    run(args)
+    requested: list[int] = []
+    signal.signal(signal.SIGTERM, lambda *_: requested.append(1))
+    control = resume(args.resume) if args.resume else start(args)
+    torch.set_num_threads(control.args.threads)
+    control.train(stop=lambda: bool(requested))
 
 
 if __name__ == "__main__":

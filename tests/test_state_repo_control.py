@@ -72,11 +72,16 @@ def test_state_repo_reads_states_when_acting_and_learning(control):
     assert np.isfinite(metrics["reward_loss"]) and metrics["reward_loss"] > 0
 
 
+def args_for(control, out: Path, **kw) -> argparse.Namespace:
+    base = dict(out=str(out), steps=60, action_repeat=8, seed_steps=20, train_every=10,
+                train_steps=2, eval_every=30, eval_episodes=1, checkpoint_every=500, seed=1,
+                threads=1)
+    return argparse.Namespace(**{**base, **kw})
+
+
 def test_a_short_run_evaluates_on_its_schedule(control, tmp_path):
-    args = argparse.Namespace(out=str(tmp_path / "run"), steps=60, action_repeat=8,
-                              seed_steps=20, train_every=10, train_steps=2, eval_every=30,
-                              eval_episodes=1, seed=1, threads=1)
-    rows = control.run(args, SMALL)
+    args = args_for(control, tmp_path / "run")
+    rows = control.start(args, SMALL).train()
     # Bursts of 2 updates at steps 20, 30, 40 and 50: 2 by the evaluation at 30 (the burst
     # at step 30 comes after it), 8 by 60. A return is at most 1,000 (1,000 simulator steps
     # of reward at most 1).
@@ -85,6 +90,27 @@ def test_a_short_run_evaluates_on_its_schedule(control, tmp_path):
     with open(tmp_path / "run" / "eval.csv") as f:
         written = list(csv.DictReader(f))
     assert [int(r["step"]) for r in written] == [0, 30, 60]
-    assert "reward_loss" in written[-1] and (tmp_path / "run" / "config.json").exists()
+    assert "reward_loss" in written[-1] and (tmp_path / "run" / "checkpoint.pt").exists()
     with pytest.raises(FileExistsError):
-        control.run(args, SMALL)  # an earlier control's directory is never written into
+        control.start(args, SMALL)  # an earlier control's directory is never written into
+
+
+def test_a_stopped_control_resumes_exactly(control, tmp_path):
+    # Action repeat 100: episodes of 10 agent steps, so a stop lands on an episode's end
+    # between the bursts and the evaluations.
+    kw = dict(action_repeat=100)
+    whole = control.start(args_for(control, tmp_path / "whole", **kw), SMALL)
+    whole.train()
+    part = control.start(args_for(control, tmp_path / "part", **kw), SMALL)
+    part.train(stop=lambda: part.step >= 30)
+    assert part.step == 30 and len(part.rows) == 2
+    resumed = control.resume(tmp_path / "part", SMALL)
+    assert resumed.step == 30
+    resumed.train()
+    def strip(rows: list[dict]) -> str:  # repr: exact floats, and NaN equals NaN
+        return repr([{k: v for k, v in r.items() if k != "minutes"} for r in rows])
+
+    assert strip(resumed.rows) == strip(whole.rows)
+    for (name, a), (_, b) in zip(whole.agent.state_dict().items(),
+                                 resumed.agent.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
