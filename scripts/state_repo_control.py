@@ -77,6 +77,8 @@ class StateSequences:
     transition starts; stretches drawn uniformly may run on into the next episode, as
     `ReplayBuffer.sample_sequences` draws them (RePo's filter restarts at reset steps)."""
 
+    _ARRAYS = ("states", "actions", "rewards", "is_first", "has_next")
+
     def __init__(self, capacity: int, seed: int):
         self.states = np.zeros((capacity, STATE_DIM), np.float32)
         self.actions = np.zeros((capacity, ACTION_DIM), np.float32)
@@ -99,8 +101,6 @@ class StateSequences:
         self.states[self.total], self.is_first[self.total] = state, first
         self.has_next[self.total] = False
         self.total += 1
-
-    _ARRAYS = ("states", "actions", "rewards", "is_first", "has_next")
 
     def state_dict(self) -> dict:
         state = {k: torch.from_numpy(getattr(self, k)[:self.total].copy()) for k in self._ARRAYS}
