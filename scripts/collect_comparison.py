@@ -46,6 +46,18 @@ def alda(*args: str) -> None:
     subprocess.run(cmd, check=True)
 
 
+def no_latent(run: Path) -> str | None:
+    """Why `alda analyze` cannot read the run's agent (it has no per-frame latent, as
+    RePo), or None."""
+    from alda.agents import agent_class
+    from alda.agents.base import Agent
+
+    name = yaml.safe_load((run / "config.yaml").read_text())["agent_name"]
+    if agent_class(name).frame_latents is Agent.frame_latents:
+        return f"{name} has no per-frame latent"
+    return None
+
+
 def final_checkpoint(run: Path) -> Path:
     return sorted((run / "checkpoints").glob("step_*.pt"))[-1]
 
@@ -168,7 +180,15 @@ def main() -> int:
         if log.is_file():
             shutil.copy2(log, dest / "console.log")
         analysis = dest / "analysis"
-        if not args.no_analyze and (args.reanalyze or not analysis.is_dir()):
+        why = no_latent(run)
+        if why and not args.no_analyze:  # say so where the analysis would be
+            analysis.mkdir(exist_ok=True)
+            (analysis / "README.md").write_text(
+                f"No `alda analyze` for this run: {why}, so there is nothing to score "
+                "against the simulator's state (the report's disentanglement table leaves "
+                "it out).\n")
+            print(f"alda analyze skipped: {why}")
+        elif not args.no_analyze and (args.reanalyze or not analysis.is_dir()):
             alda("analyze", str(final_checkpoint(run)), "--out", str(analysis),
                  "--frames", str(args.frames))
         official = dest / "official_eval.csv"
