@@ -161,17 +161,19 @@ class Agent(nn.Module, abc.ABC):
         frame they decode to, uint8 (N, 3, H, W)."""
         raise NotImplementedError(f"{self.name} has no decoder")
 
-    def provides(self, part: str) -> bool:
-        """Whether this agent implements the optional method `part`."""
+    @classmethod
+    def provides(cls, part: str) -> bool:
+        """Whether this agent (class) implements the optional method `part`."""
         if part not in ANALYSIS_PARTS:
             raise ValueError(f"unknown part {part!r}; parts: {', '.join(ANALYSIS_PARTS)}")
-        return getattr(type(self), part) is not getattr(Agent, part)
+        return getattr(cls, part) is not getattr(Agent, part)
 
-    def missing(self, part: str) -> str:
+    @classmethod
+    def missing(cls, part: str) -> str:
         """Why `part` is not available (for what alda analyze lists as skipped)."""
-        return {"frame_latents": f"{self.name} has no per-frame latent",
-                "latent_model": f"{self.name} has no latent model",
-                "decode_latents": f"{self.name} has no decoder"}[part]
+        return {"frame_latents": f"{cls.name} has no per-frame latent",
+                "latent_model": f"{cls.name} has no latent model",
+                "decode_latents": f"{cls.name} has no decoder"}[part]
 
     def train_state(self) -> dict[str, Any]:
         return {"networks": self.state_dict(),
