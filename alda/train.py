@@ -469,7 +469,7 @@ class Trainer:
     def _update(self) -> None:
         s = self.state
         metrics = self.agent.update(self.replay, s.step)
-        s.updates += 1
+        s.updates += self.agent.updates_at(s.step)
         check_metrics(metrics, s.step, s.updates, self.checkpoints.dir, self.run_dir)
         self.log.add(s, metrics)
 

@@ -110,6 +110,7 @@ def test_an_update_moves_the_multiplier_the_right_way():
     assert {"reward_loss", "kl", "beta", "actor_loss", "value_loss"} <= set(m)
     assert (agent.log_beta.item() > before) == (m["kl"] > SMALL.target_kl)
     assert agent.update(_filled(), 3) == {}  # between bursts: nothing
+    assert (agent.updates_at(0), agent.updates_at(3)) == (SMALL.train_steps, 0)
 
 
 REPO_RUN = TINY + ["agent_name=repo", "env.image_size=64", "agent.belief_size=16",
@@ -125,6 +126,16 @@ def test_a_sequence_longer_than_an_episode_is_one_clear_error(tmp_path):
     with pytest.raises(AldaError, match="sequence_length=50 is longer than an episode"):
         Trainer(make_config("cpu", REPO_RUN + ["agent.sequence_length=50"]), tmp_path / "r",
                 quiet=True)
+
+
+def test_train_csv_counts_every_update_of_a_burst(tmp_path):
+    # The seed phase ends at step 20 with no phase of RePo's own, so bursts of 2 updates
+    # run at steps 20, 30 and 40 of a 50-step run: 6 model updates, not 3 calls. The rows
+    # at steps 10..50 count the updates made before that step.
+    run = REPO_RUN + ["agent.train_steps=2", "train.steps=50", "train.eval_episodes=0"]
+    Trainer(make_config("cpu", run), tmp_path / "r", quiet=True).run()
+    assert [int(float(r["updates"])) for r in rows(tmp_path / "r" / "train.csv")] == \
+           [0, 0, 2, 4, 6]
 
 
 @pytest.mark.slow

@@ -123,6 +123,12 @@ class Agent(nn.Module, abc.ABC):
         """One gradient update at agent step `step`, on data the agent samples from
         `replay` (transitions, sequences, several views...); returns scalar metrics."""
 
+    def updates_at(self, step: int) -> int:
+        """Model updates the call to `update` at agent step `step` makes: train.csv's
+        `updates` column counts these. Default: one per call; an agent that updates in
+        bursts (RePo) overrides it."""
+        return 1
+
     def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
         """Updates of the pre-training phase that runs once when the seed phase ends
         (`seed_steps` random-action steps in the replay). Default: the seed-update burst,

@@ -374,13 +374,14 @@ class RePo(Agent):
         """A burst of `train_steps` updates every `train_every` agent steps (the
         release's schedule: 0.2 updates per step); nothing in between."""
         c = self.config
-        if step % c.train_every:
-            return {}
         metrics: list[dict[str, float]] = []
-        for _ in range(c.train_steps):
+        for _ in range(self.updates_at(step)):
             metrics.append(self.train_step(replay.sample_sequences(c.batch_size,
                                                                    c.sequence_length)))
-        return {k: float(np.mean([m[k] for m in metrics])) for k in metrics[0]}
+        return {k: float(np.mean([m[k] for m in metrics])) for k in metrics[0]} if metrics else {}
+
+    def updates_at(self, step: int) -> int:
+        return 0 if step % self.config.train_every else self.config.train_steps
 
 
 __all__ = ["RePo", "RePoConfig", "balanced_kl", "dual_losses", "lambda_return"]
