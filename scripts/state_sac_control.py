@@ -21,8 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+# scripts/ is on sys.path when this runs as a script: the state environment is the RePo
+# control's (the 5 state numbers, each action repeated).
+from state_repo_control import Cartpole
+
 from alda.agents.sac import SAC, SACConfig
-from alda.envs.rendering import import_suite
 
 
 @dataclass
@@ -70,30 +73,17 @@ def main() -> None:
     args = p.parse_args()
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    env = import_suite().load("cartpole", "balance", task_kwargs={"random": args.seed})
+    env = Cartpole(args.seed, args.action_repeat)
     state_dim, action_dim = 5, 1
     agent = StateSAC(state_dim, action_dim, SACConfig())
-
-    def observe(ts) -> np.ndarray:
-        return np.concatenate([np.ravel(v) for v in ts.observation.values()]).astype(np.float32)
-
-    def step_env(a: np.ndarray):
-        total = 0.0
-        for _ in range(args.action_repeat):
-            ts = env.step(a)
-            total += ts.reward or 0.0
-            if ts.last():
-                break
-        return ts, total
 
     def evaluate(episodes: int = 5) -> float:
         returns = []
         for _ in range(episodes):
-            ts = env.reset()
-            o, ret = observe(ts), 0.0
-            while not ts.last():
-                ts, r = step_env(agent.act(o, sample=False))
-                o, ret = observe(ts), ret + r
+            o, done, ret = env.reset(), False, 0.0
+            while not done:
+                o, r, done = env.step(agent.act(o, sample=False))
+                ret += r
             returns.append(ret)
         return float(np.mean(returns))
 
@@ -102,17 +92,15 @@ def main() -> None:
     next_obs = np.zeros_like(obs)
     actions = np.zeros((n, action_dim), np.float32)
     rewards = np.zeros((n, 1), np.float32)
-    ts = env.reset()
-    o, t0, size, q = observe(ts), time.time(), 0, float("nan")
+    o, t0, size, q = env.reset(), time.time(), 0, float("nan")
     for s in range(n):
         a = rng.uniform(-1, 1, action_dim).astype(np.float32) if s < 1000 else agent.act(o, True)
-        ts, r = step_env(a)
-        o2 = observe(ts)
+        o2, r, done = env.step(a)
         obs[size], actions[size], rewards[size], next_obs[size] = o, a, r, o2
         size += 1
         o = o2
-        if ts.last():  # time limit: not terminal, the TD target bootstraps through it
-            o = observe(env.reset())
+        if done:  # time limit: not terminal, the TD target bootstraps through it
+            o = env.reset()
         if s >= 1000:
             idx = rng.integers(0, size, args.batch_size)
             b_obs, b_act, b_rew, b_next = (torch.as_tensor(x[idx])
@@ -122,7 +110,7 @@ def main() -> None:
             q = metrics["q1"]
         if (s + 1) % 1000 == 0:
             print(f"step {s + 1}: eval return {evaluate():.0f} (5 episodes, mean action), "
-                  f"mean Q {q:.1f}, alpha {float(agent.alpha):.3f}, "
+                  f"mean Q {q:.1f}, alpha {float(agent.alpha.detach()):.3f}, "
                   f"{time.time() - t0:.0f} s", flush=True)
 
 
