@@ -254,10 +254,16 @@ class Control:
                 action = self.rng.uniform(-1.0, 1.0, ACTION_DIM).astype(np.float32)
             else:
                 action = agent.act(state, sample=True)
+                burst_start = time.time()
                 metrics = agent.update(replay, self.step)  # at step t on transitions < t
-                if metrics:
-                    self.updates += self.config.train_steps
+                self.updates += agent.updates_at(self.step)
+                if metrics:  # a burst: minutes long, so it shows (evaluations are far apart)
                     self.window.append(metrics)
+                    print(f"step {self.step}/{a.steps} | burst to {self.updates} updates in "
+                          f"{time.time() - burst_start:.0f} s | reward loss "
+                          f"{metrics['reward_loss']:.4f} | kl {metrics['kl']:.1f} | entropy "
+                          f"{metrics['entropy']:.2f} | imagined return "
+                          f"{metrics['imagined_return']:.1f}", flush=True)
             state, reward, done = self.env.step(action)
             replay.add(action, reward, state)
             episode_return += reward

@@ -79,9 +79,14 @@ def args_for(control, out: Path, **kw) -> argparse.Namespace:
     return argparse.Namespace(**{**base, **kw})
 
 
-def test_a_short_run_evaluates_on_its_schedule(control, tmp_path):
+def test_a_short_run_evaluates_on_its_schedule(control, tmp_path, capsys):
     args = args_for(control, tmp_path / "run")
     rows = control.start(args, SMALL).train()
+    # Every burst shows (a burst of the release's size takes minutes).
+    bursts = [line.split(" in ")[0] for line in capsys.readouterr().out.splitlines()
+              if "burst" in line]
+    assert bursts == [f"step {s}/60 | burst to {u} updates"
+                      for s, u in ((20, 2), (30, 4), (40, 6), (50, 8))]
     # Bursts of 2 updates at steps 20, 30, 40 and 50: 2 by the evaluation at 30 (the burst
     # at step 30 comes after it), 8 by 60. A return is at most 1,000 (1,000 simulator steps
     # of reward at most 1).
