@@ -241,6 +241,8 @@ class Control:
         checkpointed). Returns the evaluation rows."""
         a, agent, replay = self.args, self.agent, self.replay
         t0, first, last_saved, base = time.time(), self.step, self.step, self.minutes
+        # ETA from the pace since the random-action steps: they take no updates.
+        pace_t0, pace_first = t0, first
         if self.step == 0:
             self.evaluate(0.0)
         episode_return, new_episode = 0.0, True
@@ -269,14 +271,17 @@ class Control:
             episode_return += reward
             self.step += 1
             minutes = base + (time.time() - t0) / 60
+            if self.step == max(first, a.seed_steps):  # the pace: from the updates on
+                pace_t0, pace_first = time.time(), self.step
             if self.step % a.eval_every == 0 or self.step == a.steps:
                 self.evaluate(minutes)
-                rate = (self.step - first) / max(time.time() - t0, 1e-9)
+                rate = (self.step - pace_first) / max(time.time() - pace_t0, 1e-9)
+                eta = f"{(a.steps - self.step) / rate / 60:.0f} min" if rate else "-"
                 row = self.rows[-1]
                 print(f"step {self.step}/{a.steps} | {self.updates} updates | eval return "
                       f"{row['return']:.1f} +- {row['return_std']:.1f} | training episodes "
                       f"{row['train_return']:.1f} | {rate:.2f} steps/s | {minutes:.1f} min | "
-                      f"ETA {(a.steps - self.step) / rate / 60:.0f} min", flush=True)
+                      f"ETA {eta}", flush=True)
             if done:
                 self.returns.append(episode_return)
                 new_episode = True
