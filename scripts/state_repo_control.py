@@ -19,8 +19,9 @@ learns) or by its learning at this budget of updates (then this stays low too).
     MUJOCO_GL=egl .venv/bin/python scripts/state_repo_control.py --resume runs/state_repo_s1
 
 SIGTERM stops it at the next episode's end with a checkpoint; --resume continues exactly.
-The states do not make it cheap: an update took 9-10 s on a Zen 3 EPYC core shared with a
-training run.
+The states do not make it cheap: an update took 3.9-4.8 s on a Zen 3 EPYC core of its own
+(9-10 s on one shared with a training run), nearly all of it the imagination's and the
+filter's matrix products. Each burst prints a line; evaluations print theirs.
 """
 
 from __future__ import annotations
