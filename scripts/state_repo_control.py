@@ -272,7 +272,7 @@ class Control:
             episode_return += reward
             self.step += 1
             minutes = base + (time.time() - t0) / 60
-            if self.step == max(first, a.seed_steps):  # the pace: from the updates on
+            if self.step == a.seed_steps:  # the pace: from the updates on (not on a resume past it)
                 pace_t0, pace_first = time.time(), self.step
             if self.step % a.eval_every == 0 or self.step == a.steps:
                 self.evaluate(minutes)
