@@ -214,6 +214,8 @@ def main() -> None:
     kl_term = model_loss - m["reward_loss"]
     params = [po for _, po, _ in model]
     g_reward = torch.autograd.grad(m["reward_loss"], params, retain_graph=True, allow_unused=True)
+    # the prior and log_beta take no part in the reward loss: their gradient there is 0
+    g_reward = [torch.zeros_like(p) if g is None else g for g, p in zip(g_reward, params)]
     g_kl = torch.autograd.grad(kl_term, params, retain_graph=True, allow_unused=True)
     actor_loss, value_loss, am = ours.actor_value_losses(filt)
     g_actor = torch.autograd.grad(actor_loss, list(ours.actor.parameters()), retain_graph=True)
@@ -235,11 +237,10 @@ def main() -> None:
     rel.train_actor_critic(beliefs.flatten(0, 1), states.flatten(0, 1))
 
     const = 0.5 * math.log(2 * math.pi)  # the release's losses are Gaussian NLLs
-    worst_model = max((relative((L - 1) / L * (gr if gr is not None else 0) + gk, grl), n)
+    worst_model = max((relative((L - 1) / L * gr + gk, grl), n)
                       for (n, _, _), gr, gk, grl in zip(model, g_reward, g_kl, g_rel_model)
                       if grl is not None)
-    model_norm = math.sqrt(sum(float(((gr if gr is not None else 0) + gk).pow(2).sum())
-                               for gr, gk in zip(g_reward, g_kl)))
+    model_norm = math.sqrt(sum(float((gr + gk).pow(2).sum()) for gr, gk in zip(g_reward, g_kl)))
     worst_actor = max(relative(a, p.grad) for a, p in zip(g_actor, rel.actor_model.parameters()))
     worst_value = max(relative(a, p.grad) for a, p in zip(g_value, rel.value_model.parameters()))
     rows = [
