@@ -1,0 +1,94 @@
+"""scripts/constant_action_baseline.py: constant actions on a run's evaluation episodes, its
+zero-force return checked against dm_control stepped by hand from the same initial state,
+and the random policy checked against the run's eval.csv."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from alda.evaluate import eval_seed, make_suite_env
+from alda.rundir import config_from_run
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "constant_action_baseline.py"
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("constant_action_baseline", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def write_run(run: Path, random_return: float | None) -> Path:
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump({
+        "env": {"task": "cartpole-balance", "action_repeat": 8, "frame_stack": 3,
+                "image_size": 16},
+        "train": {"seed": 2, "eval_episodes": 1}}))
+    with open(run / "eval.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "suite", "policy", "return_mean"])
+        if random_return is not None:
+            w.writerow([0, "train", "random", f"{random_return:.6g}"])
+        w.writerow([0, "train", "agent", "300"])
+    return run
+
+
+def zero_force_return_by_hand(run: Path) -> float:
+    """Episode 0 of the run's evaluation with no force, stepped in dm_control itself: the
+    harness environment only supplies the initial state its reset seed gives."""
+    from dm_control import suite
+
+    cfg = config_from_run(run)
+    env = make_suite_env(cfg.env, "train", eval_seed(cfg.train.seed))
+    env.reset(seed=eval_seed(cfg.train.seed))
+    state = env.physics.get_state().copy()
+    env.close()
+    dm_env = suite.load("cartpole", "balance")
+    dm_env.reset()
+    with dm_env.physics.reset_context():
+        dm_env.physics.set_state(state)
+    total, time_step = 0.0, None
+    while time_step is None or not time_step.last():
+        time_step = dm_env.step(np.zeros(1))
+        total += time_step.reward
+    return total
+
+
+def test_zero_force_matches_dm_control_and_a_wrong_random_row_is_reported(tmp_path, capsys):
+    script = load_script()
+    run = write_run(tmp_path / "cartpole-balance__sac__seed2", random_return=1.0)
+    out = tmp_path / "baseline.csv"
+    assert script.main([str(run), "--actions", "0", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "does not repeat" in err and "cartpole-balance__sac__seed2" in err
+    assert "eval.csv 1" in err
+
+    rows = list(csv.DictReader(open(out, newline="")))
+    assert [(r["policy"], r["action"]) for r in rows] == [("random", ""), ("constant", "0")]
+    zero = float(rows[1]["return_mean"])
+    assert zero == pytest.approx(zero_force_return_by_hand(run), abs=1e-3)
+    # doing nothing collects most of balance's reward, far above the random policy
+    assert zero > 2 * float(rows[0]["return_mean"])
+
+    # with the run's own random return in eval.csv the check passes
+    again = write_run(tmp_path / "again", random_return=float(rows[0]["return_mean"]))
+    assert script.main([str(again), "--actions", "0", "--out", str(out)]) == 0
+
+
+def test_bad_input_is_one_clear_error(tmp_path, capsys):
+    script = load_script()
+    run = write_run(tmp_path / "no_random_row", random_return=None)
+    assert script.main([str(run), "--out", str(tmp_path / "x.csv")]) == 2
+    assert "no random-policy row at step 0" in capsys.readouterr().err
+    assert script.main([str(tmp_path / "missing"), "--out", str(tmp_path / "x.csv")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        script.main([str(run), "--actions", "0,2", "--out", str(tmp_path / "x.csv")])
+    assert "every action must be in [-1, 1]" in capsys.readouterr().err
