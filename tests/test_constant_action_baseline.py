@@ -5,7 +5,8 @@ and the random policy checked against the run's eval.csv."""
 from __future__ import annotations
 
 import csv
-import importlib.util
+import importlib
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,14 +16,14 @@ import yaml
 from alda.evaluate import eval_seed, make_suite_env
 from alda.rundir import config_from_run
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "constant_action_baseline.py"
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
 
 def load_script():
-    spec = importlib.util.spec_from_file_location("constant_action_baseline", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """The script as a module (scripts/ is not a package)."""
+    if str(SCRIPTS) not in sys.path:
+        sys.path.insert(0, str(SCRIPTS))
+    return importlib.import_module("constant_action_baseline")
 
 
 def write_run(run: Path, random_return: float | None) -> Path:
