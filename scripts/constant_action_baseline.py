@@ -2,10 +2,11 @@
 
 Every learning curve here is read against the random policy (uniform actions, about 275 on
 cartpole-balance). A policy that applies no force at all scores far higher on this task:
-balance's reward is the product of pole-upright, cart-centred, small-control and
-small-velocity terms, none of which is zero for a cart that stays still, so doing nothing
-collects most of it while the pole falls slowly from near upright. That level is the one to
-read an untrained agent against (its mean action is near zero) and any return below it.
+balance's reward is the product of an upright term and centred, small-control and
+small-velocity terms that never fall below 0.5, 0.8 and 0.5; with no force the control
+term stays at its maximum while the pole falls slowly from near upright, so doing nothing
+keeps much of the reward. That level is the one to read an untrained agent against (its
+mean action is near zero) and any return below it.
 
 For each run directory given, this plays constant actions on that run's evaluation
 episodes (the same environment settings, environment seed and episode reset seeds as the
@@ -29,6 +30,7 @@ import numpy as np
 
 from alda.errors import AldaError
 from alda.evaluate import Evaluator, eval_seed, run_episodes
+from alda.report import load_run, random_return
 from alda.rundir import config_from_run
 
 
@@ -51,17 +53,13 @@ class ConstantPolicy:
 
 
 def logged_random_return(run_dir: Path) -> float:
-    """The random policy's return at step 0 in the run's eval.csv."""
-    path = run_dir / "eval.csv"
-    try:
-        with open(path, newline="") as f:
-            for row in csv.DictReader(f):
-                if row.get("policy") == "random" and row.get("step") == "0":
-                    return float(row["return_mean"])
-    except OSError as exc:
-        raise AldaError(f"cannot read {path}: {exc.strerror} (give run directories of "
-                        "`alda train`, with their config.yaml and eval.csv)") from None
-    raise AldaError(f"{path} has no random-policy row at step 0 to check against")
+    """The random policy's return in the run's eval.csv (logged once, at step 0), read as
+    `alda report` reads it."""
+    logged = random_return(load_run(run_dir), "train")
+    if logged is None:
+        raise AldaError(f"{run_dir / 'eval.csv'} has no random-policy row at step 0 to "
+                        "check against")
+    return logged
 
 
 def main(argv: list[str] | None = None) -> int:
