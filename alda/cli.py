@@ -184,12 +184,13 @@ def _sweep(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     from alda.logger import check_output
-    from alda.report import find_runs, load_run, report
+    from alda.report import find_runs, load_run, parse_reference, report
 
     by = [k for k in (args.by or "").split(",") if k]
     if args.reps < 1:
         raise AldaError(f"--reps must be >= 1 (bootstrap resamples; default 2000), got "
                         f"{args.reps}")
+    references = dict(parse_reference(r) for r in args.reference or [])
     check_output(args.out, "--out")
     # A run with no evaluation of its agent yet (eval.csv empty or header only) has
     # nothing to draw: beside runs of its task that have, report.md names it as left out;
@@ -205,7 +206,7 @@ def _report(args: argparse.Namespace) -> int:
     for path in skipped:
         print(f"alda: skipping {path}: its eval.csv holds no evaluation of the agent yet")
     result = report(runs, args.out, by=by, reps=args.reps, seed=args.seed,
-                    versus=args.versus)
+                    versus=args.versus, references=references)
     print((Path(args.out) / "report.md").read_text())
     print("wrote report.md, final_returns.csv, "
           + ("versus.csv " if args.versus else "")
@@ -307,6 +308,10 @@ def _add_report_parser(sub: argparse._SubParsersAction) -> None:
                    "minus each other group's per suite, with a 95%% interval of the "
                    "difference (Welch t below 5 runs a group, bootstrap of IQMs from 5) and "
                    "whether it excludes 0: versus.csv and report.md")
+    p.add_argument("--reference", action="append", metavar="LABEL=VALUE",
+                   help="a return level the runs do not evaluate themselves (e.g. a "
+                   "constant action's), drawn as a dotted line in every panel and listed in "
+                   "report.md; repeatable")
     p.set_defaults(func=_report)
 
 

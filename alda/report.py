@@ -461,14 +461,30 @@ def disentanglement_table(groups: dict[str, dict[str, list[Run]]]) -> list[dict[
     return rows
 
 
-def return_span(runs: list[Run], suites: list[str]) -> tuple[float, float]:
+def parse_reference(text: str) -> tuple[str, float]:
+    """`LABEL=VALUE` (alda report --reference) as (label, value): a return level that the
+    runs do not evaluate themselves, such as a constant action's, drawn in every panel."""
+    label, sep, value = text.rpartition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or not label.strip() or not math.isfinite(number):
+        raise AldaError(f"--reference {text!r}: expected LABEL=VALUE with a finite number, "
+                        "e.g. --reference 'no force=752.1'")
+    return label.strip(), number
+
+
+def return_span(runs: list[Run], suites: list[str], levels: Sequence[float] = ()
+                ) -> tuple[float, float]:
     """The y-range of a report figure: every return a run evaluated on `suites` (the
-    random policy's included), padded by 5% of its width. A t-interval of 2 or 3 runs is
-    often wider than any return a run can give (t(0.975, 1) = 12.7), and an axis fitted
-    to it flattens every curve."""
+    random policy's included) and the reference `levels`, padded by 5% of its width. A
+    t-interval of 2 or 3 runs is often wider than any return a run can give
+    (t(0.975, 1) = 12.7), and an axis fitted to it flattens every curve."""
     values = [v for r in runs for s in suites for v in r.evals.get(s, {}).values()]
     values += [v for v in (random_return(r, s) for r in runs for s in suites)
                if v is not None]
+    values += list(levels)
     if not values:
         return 0.0, 1.0
     low, high = min(values), max(values)
@@ -477,10 +493,12 @@ def return_span(runs: list[Run], suites: list[str]) -> tuple[float, float]:
 
 
 def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 2000,
-              seed: int = 0) -> Path:
+              seed: int = 0, references: dict[str, float] | None = None) -> Path:
     """A panel per suite: for each agent `interval`'s centre over runs at each common step
     with its interval shaded (the bootstrap's `reps` resamples seeded with `seed`), the
-    legend and title naming the centre, the interval and n."""
+    legend and title naming the centre, the interval and n; the random policy's level and
+    each of `references` (label -> return) as a horizontal line."""
+    references = references or {}
     from alda.plots import pyplot
 
     plt = pyplot()
@@ -513,11 +531,13 @@ def plot_task(task: str, agents: dict[str, list[Run]], out: Path, reps: int = 20
         if randoms:
             ax.axhline(float(np.mean(randoms)), color="grey", ls="--", lw=1,
                        label="random policy")
+        for label, value in references.items():
+            ax.axhline(value, color="black", ls=":", lw=1, label=label)
         ax.set(title=suite, xlabel="environment steps (simulator steps)")
         ax.grid(alpha=0.3)
         legends.append(ax.get_legend_handles_labels()[1])
     axes[0, 0].set_ylabel("evaluation return (mean action)")
-    low, high = return_span(all_runs, suites)
+    low, high = return_span(all_runs, suites, list(references.values()))
     axes[0, 0].set_ylim(low, high)  # shared by every panel
     cut = bool(bands) and (min(bands) < low or max(bands) > high)
     # One legend where every panel draws the same; else each panel its own (n may differ).
@@ -569,10 +589,12 @@ def _metric_cell(r: dict[str, Any], m: str) -> str:
 
 
 def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None,
-           reps: int = 2000, seed: int = 0, versus: str | None = None) -> dict[str, Any]:
+           reps: int = 2000, seed: int = 0, versus: str | None = None,
+           references: dict[str, float] | None = None) -> dict[str, Any]:
     """Write DIR/<task>.png per task, DIR/final_returns.csv, DIR/disentanglement.csv (when
     any run has one), with `versus` (a group's name) DIR/versus.csv, and DIR/report.md;
-    return the tables. `runs` counts the runs the tables hold (`loaded` every run
+    return the tables. `references` (label -> return) are drawn as lines in every panel
+    and listed in report.md. `runs` counts the runs the tables hold (`loaded` every run
     directory read)."""
     runs = [load_run(p, by) for p in find_runs(paths)]
     if not runs:
@@ -582,7 +604,8 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
         check_versus(groups, versus)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    figures = [plot_task(task, agents, out, reps, seed) for task, agents in groups.items()]
+    figures = [plot_task(task, agents, out, reps, seed, references)
+               for task, agents in groups.items()]
     finals = final_table(groups, reps, seed)
     vs = versus_table(finals, versus, reps, seed) if versus is not None else []
     dis = disentanglement_table(groups)
@@ -590,6 +613,10 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
     left_out = sorted(r.path.name for r in runs if str(r.path) not in counted)
     _write_final_returns(out / "final_returns.csv", finals)
     lines = _intro_lines(len(counted), left_out, reps, seed)
+    if references:
+        lines += ["Reference levels drawn in every panel as dotted lines (given to alda "
+                  "report, not evaluated by these runs): "
+                  + "; ".join(f"{k} {v:.1f}" for k, v in references.items()) + ".", ""]
     for task in groups:
         lines += _task_lines(task, [r for r in finals if r["task"] == task],
                              [r for r in dis if r["task"] == task],

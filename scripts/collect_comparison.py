@@ -3,7 +3,8 @@
 console log of it), `alda analyze` of each run's final checkpoint, its final checkpoint on
 the benchmark's own data where given (--colors, --videos: official_eval.csv), and
 `alda report` over every run the results folder holds, collected now or before (with
-`--versus alda` once an ALDA run is among them).
+`--versus alda` once an ALDA run is among them, and the zero-force level of
+constant_action_baseline.csv drawn in its figure where the folder holds that file).
 
     MUJOCO_GL=egl .venv/bin/python scripts/collect_comparison.py \\
         runs/comparison_cartpole docs/results/comparison_cartpole --frames 1000 \\
@@ -106,6 +107,22 @@ def official_eval(run: Path, dest: Path, colors: Path | None, videos: Path | Non
         writer.writerows(rows)
 
 
+def zero_force_reference(out: Path) -> list[str]:
+    """`alda report --reference` for the no-force level that
+    scripts/constant_action_baseline.py wrote to OUT/constant_action_baseline.csv (the
+    mean over its seeds), or nothing where the folder has no such file."""
+    path = out / "constant_action_baseline.csv"
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f)
+                if r["policy"] == "constant" and float(r["action"]) == 0.0]
+    if not rows:
+        return []
+    mean = sum(float(r["return_mean"]) for r in rows) / len(rows)
+    return ["--reference", f"no force (mean of {len(rows)} seeds)={mean:.1f}"]
+
+
 def official_table(out: Path) -> None:
     """out/official_eval.md: per agent and suite, every collected run's official return
     at its final step, their centre and interval as alda report computes them, and n; once
@@ -198,7 +215,8 @@ def main() -> int:
         # ALDA against each baseline, as the study reads it, once an ALDA run is in.
         versus = (["--versus", "alda"] if any(load_run(r).agent == "alda" for r in collected)
                   else [])
-        alda("report", *map(str, collected), "--out", str(args.out / "report"), *versus)
+        alda("report", *map(str, collected), "--out", str(args.out / "report"), *versus,
+             *zero_force_reference(args.out))
     official_table(args.out)
     print(f"{len(done)} of {len(runs)} runs collected into {args.out} ({len(collected)} "
           "there in all)")

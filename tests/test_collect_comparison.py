@@ -20,3 +20,19 @@ def test_an_agent_without_a_per_frame_latent_is_named_and_the_others_pass(tmp_pa
         run.mkdir()
         (run / "config.yaml").write_text(yaml.safe_dump({"agent_name": agent}))
         assert module.no_latent(run) == why, agent
+
+
+def test_the_zero_force_level_is_read_from_the_constant_action_csv(tmp_path):
+    spec = importlib.util.spec_from_file_location("collect_comparison", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.zero_force_reference(tmp_path) == []  # no such file: no line
+    (tmp_path / "constant_action_baseline.csv").write_text(
+        "run,seed,policy,action,return_mean,return_std,episodes\n"
+        "a,1,random,,275.8,40.5,10\n"
+        "a,1,constant,0,750.7,21.5,10\n"
+        "a,1,constant,0.05,380.3,29.3,10\n"
+        "b,2,constant,0,755.1,18.0,10\n")
+    # The mean of the two zero-force rows, (750.7 + 755.1) / 2; not the 0.05 or random one.
+    assert module.zero_force_reference(tmp_path) == [
+        "--reference", "no force (mean of 2 seeds)=752.9"]

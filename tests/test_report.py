@@ -461,3 +461,33 @@ def test_report_versus_an_agent_tables_each_difference(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--versus svea: no group of that name" in err and "alda, qlae, sac" in err
     assert not (tmp_path / "r2").exists()
+
+
+def test_a_reference_level_is_a_line_in_every_panel_and_a_line_of_report_md(
+        tmp_path, figures, capsys):
+    """--reference 'no force=1500': a dotted line at 1500 labelled so in both suites'
+    panels, the shared y-axis stretched to show it though no run reaches it, and the
+    level listed in report.md; a malformed one is one error before anything is written."""
+    for s, v in ((1, 800.0), (2, 900.0)):
+        make_run(tmp_path / "sweep", f"alda_{s}", {"train": v, "color_hard": v - 100},
+                 seed=s)
+    out = tmp_path / "r"
+    assert main(["report", str(tmp_path / "sweep"), "--out", str(out), "--reference",
+                 "no force=1500", "--reps", "50"]) == 0
+    fig = figures[-1]
+    for ax in fig.axes:
+        levels = {line.get_label(): line.get_ydata()[0] for line in ax.get_lines()
+                  if line.get_linestyle() == ":"}
+        assert levels == {"no force": pytest.approx(1500.0)}
+    # Returns span 700/3 (color_hard at step 0) to 1500 once the level is in; 5% padding.
+    pad = 0.05 * (1500.0 - 700.0 / 3)
+    assert fig.axes[0].get_ylim() == pytest.approx((700.0 / 3 - pad, 1500.0 + pad))
+    assert ("Reference levels drawn in every panel as dotted lines (given to alda report, "
+            "not evaluated by these runs): no force 1500.0.") in (out / "report.md").read_text()
+    capsys.readouterr()
+    for bad in ("no force", "no force=much", "=3", "x=inf"):
+        assert main(["report", str(tmp_path / "sweep"), "--out", str(tmp_path / "r2"),
+                     "--reference", bad]) == 2
+        err = capsys.readouterr().err
+        assert f"--reference {bad!r}: expected LABEL=VALUE" in err, bad
+        assert not (tmp_path / "r2").exists()
