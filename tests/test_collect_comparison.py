@@ -2,18 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import yaml
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "collect_comparison.py"
 
-
-def test_an_agent_without_a_per_frame_latent_is_named_and_the_others_pass(tmp_path):
-    spec = importlib.util.spec_from_file_location("collect_comparison", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+def test_an_agent_without_a_per_frame_latent_is_named_and_the_others_pass(
+        tmp_path, load_script):
+    module = load_script("collect_comparison")
     for agent, why in (("repo", "repo has no per-frame latent"), ("alda", None),
                        ("sac_ae", None)):
         run = tmp_path / agent
@@ -22,10 +16,8 @@ def test_an_agent_without_a_per_frame_latent_is_named_and_the_others_pass(tmp_pa
         assert module.no_latent(run) == why, agent
 
 
-def test_the_zero_force_level_is_read_from_the_constant_action_csv(tmp_path):
-    spec = importlib.util.spec_from_file_location("collect_comparison", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+def test_the_zero_force_level_is_read_from_the_constant_action_csv(tmp_path, load_script):
+    module = load_script("collect_comparison")
     assert module.zero_force_reference(tmp_path) == []  # no such file: no line
     (tmp_path / "constant_action_baseline.csv").write_text(
         "run,seed,policy,action,return_mean,return_std,episodes\n"

@@ -5,8 +5,6 @@ and the random policy checked against the run's eval.csv."""
 from __future__ import annotations
 
 import csv
-import importlib
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,15 +13,6 @@ import yaml
 
 from alda.evaluate import eval_seed, make_suite_env
 from alda.rundir import config_from_run
-
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-
-
-def load_script():
-    """The script as a module (scripts/ is not a package)."""
-    if str(SCRIPTS) not in sys.path:
-        sys.path.insert(0, str(SCRIPTS))
-    return importlib.import_module("constant_action_baseline")
 
 
 def write_run(run: Path, random_return: float | None) -> Path:
@@ -62,8 +51,9 @@ def zero_force_return_by_hand(run: Path) -> float:
     return total
 
 
-def test_zero_force_matches_dm_control_and_a_wrong_random_row_is_reported(tmp_path, capsys):
-    script = load_script()
+def test_zero_force_matches_dm_control_and_a_wrong_random_row_is_reported(
+        tmp_path, capsys, load_script):
+    script = load_script("constant_action_baseline")
     run = write_run(tmp_path / "cartpole-balance__sac__seed2", random_return=1.0)
     out = tmp_path / "baseline.csv"
     assert script.main([str(run), "--actions", "0", "--out", str(out)]) == 1
@@ -83,8 +73,8 @@ def test_zero_force_matches_dm_control_and_a_wrong_random_row_is_reported(tmp_pa
     assert script.main([str(again), "--actions", "0", "--out", str(out)]) == 0
 
 
-def test_bad_input_is_one_clear_error(tmp_path, capsys):
-    script = load_script()
+def test_bad_input_is_one_clear_error(tmp_path, capsys, load_script):
+    script = load_script("constant_action_baseline")
     run = write_run(tmp_path / "no_random_row", random_return=None)
     assert script.main([str(run), "--out", str(tmp_path / "x.csv")]) == 2
     assert "no random-policy row at step 0" in capsys.readouterr().err

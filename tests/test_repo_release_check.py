@@ -5,7 +5,6 @@ imported from it."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -24,12 +23,10 @@ def test_a_folder_that_is_not_the_release_is_named(tmp_path: Path) -> None:
     assert "Traceback" not in out.stderr
 
 
-def test_importing_the_script_patches_nothing() -> None:
+def test_importing_the_script_patches_nothing(load_script) -> None:
     """Its noise and clipping patches are torch-wide: they must wait for main()."""
     before = (torch.randn_like, normal_module._standard_normal, torch.nn.utils.clip_grad_norm_)
-    spec = importlib.util.spec_from_file_location("repo_release_check", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    load_script("repo_release_check")
     assert (torch.randn_like, normal_module._standard_normal,
             torch.nn.utils.clip_grad_norm_) == before
     assert "algorithms.repo" not in sys.modules

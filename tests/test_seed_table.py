@@ -4,21 +4,11 @@ values from two small eval.csv files."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import yaml
 
 from alda.report import Run, load_run
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "seed_table.py"
-
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("seed_table", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def write_run(run: Path, seed: int, rows: list[tuple[int, str, str, float]]) -> Run:
@@ -32,7 +22,7 @@ def write_run(run: Path, seed: int, rows: list[tuple[int, str, str, float]]) -> 
     return load_run(run)
 
 
-def test_table_rows_and_means_hand_worked(tmp_path):
+def test_table_rows_and_means_hand_worked(tmp_path, load_script):
     a = write_run(tmp_path / "seeds" / "seed_1", 1, [
         (0, "train", "random", 250.0), (0, "train", "agent", 300.0),
         (0, "color_hard", "agent", 310.0), (2000, "train", "agent", 400.0),
@@ -42,7 +32,7 @@ def test_table_rows_and_means_hand_worked(tmp_path):
         (0, "train", "random", 270.0), (0, "train", "agent", 500.0),
         (0, "color_hard", "agent", 480.0), (2000, "train", "agent", 600.0),
         (4250, "train", "agent", 900.0), (4250, "color_hard", "agent", 850.0)])
-    text = load_script().table([a, b], 2000, tmp_path).splitlines()
+    text = load_script("seed_table").table([a, b], 2000, tmp_path).splitlines()
     # Seed 2 stopped (4,250) before the evaluation at 4,000 that seed 1 made: "-" there,
     # and no mean for that column.
     assert text[0].startswith("| seed | random policy | untrained (step 0) | 2,000 | 4,000 |")

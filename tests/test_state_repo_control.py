@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -16,17 +15,13 @@ import torch
 from alda.agents.repo import RePoConfig
 from alda.replay import ReplayBuffer
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "state_repo_control.py"
 SMALL = RePoConfig(belief_size=16, state_size=4, hidden_size=16, batch_size=3,
                    sequence_length=6, horizon=4, train_every=10, train_steps=2)
 
 
 @pytest.fixture(scope="module")
-def control():
-    spec = importlib.util.spec_from_file_location("state_repo_control", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def control(load_script):
+    return load_script("state_repo_control")
 
 
 def test_stretches_are_the_pixel_replays(control):
