@@ -56,11 +56,25 @@ def make_suite_env(env_cfg: EnvConfig, suite: str, seed: int):
                     colors=env_cfg.colors, videos=env_cfg.videos, intensity=env_cfg.intensity)
 
 
-class RandomPolicy:
-    """Uniform random actions in [-1, 1], the baseline every learning curve is read
-    against. It has the part of the Agent interface that `run_episodes` uses."""
+class ScriptedPolicy:
+    """A reference policy that learns nothing and ignores the pixels: the part of the Agent
+    interface that `run_episodes` uses, less `act`, which each one gives."""
 
     training = False
+
+    def act(self, obs: np.ndarray, sample: bool) -> np.ndarray:
+        raise NotImplementedError
+
+    def train(self, mode: bool = True) -> ScriptedPolicy:
+        return self
+
+    def reset(self) -> None:
+        pass
+
+
+class RandomPolicy(ScriptedPolicy):
+    """Uniform random actions in [-1, 1], the baseline every learning curve is read
+    against."""
 
     def __init__(self, action_shape: tuple[int, ...], seed: int):
         self.action_shape, self.rng = action_shape, np.random.default_rng(seed)
@@ -68,14 +82,19 @@ class RandomPolicy:
     def act(self, obs: np.ndarray, sample: bool) -> np.ndarray:
         return self.rng.uniform(-1, 1, self.action_shape).astype(np.float32)
 
-    def train(self, mode: bool = True) -> RandomPolicy:
-        return self
 
-    def reset(self) -> None:
-        pass
+class ConstantPolicy(ScriptedPolicy):
+    """The same action at every step. On cartpole-balance no force at all scores far above
+    the random policy (scripts/constant_action_baseline.py)."""
+
+    def __init__(self, action: np.ndarray):
+        self.action = np.asarray(action, dtype=np.float32)
+
+    def act(self, obs: np.ndarray, sample: bool) -> np.ndarray:
+        return self.action.copy()
 
 
-def run_episodes(agent: Agent | RandomPolicy, env: Any, episodes: int, seed: int,
+def run_episodes(agent: Agent | ScriptedPolicy, env: Any, episodes: int, seed: int,
                  sample: bool = False, video_path: str | Path | None = None,
                  first: int = 0) -> list[float]:
     """Returns of episodes first .. first + episodes - 1; episode i starts from

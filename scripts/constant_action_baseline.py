@@ -29,27 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from alda.errors import AldaError
-from alda.evaluate import Evaluator, eval_seed, run_episodes
+from alda.evaluate import ConstantPolicy, Evaluator, eval_seed, run_episodes
 from alda.report import load_run, random_return
 from alda.rundir import config_from_run
-
-
-class ConstantPolicy:
-    """The same action at every step; the part of the Agent interface run_episodes uses."""
-
-    training = False
-
-    def __init__(self, action: np.ndarray):
-        self.action = action.astype(np.float32)
-
-    def act(self, obs: np.ndarray, sample: bool) -> np.ndarray:
-        return self.action.copy()
-
-    def train(self, mode: bool = True) -> ConstantPolicy:
-        return self
-
-    def reset(self) -> None:
-        pass
 
 
 def logged_random_return(run_dir: Path) -> float:

@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 import yaml
 
-from alda.evaluate import eval_seed, make_suite_env
+from alda.evaluate import (
+    ConstantPolicy,
+    RandomPolicy,
+    ScriptedPolicy,
+    eval_seed,
+    make_suite_env,
+)
 from alda.rundir import config_from_run
 
 
@@ -83,3 +89,24 @@ def test_bad_input_is_one_clear_error(tmp_path, capsys, load_script):
     with pytest.raises(SystemExit):
         script.main([str(run), "--actions", "0,2", "--out", str(tmp_path / "x.csv")])
     assert "every action must be in [-1, 1]" in capsys.readouterr().err
+
+
+def test_reference_policies_act_as_run_episodes_needs():
+    """Constant: its action as float32, a copy each step (a caller that edits one step's
+    action does not change the next); random: uniform in [-1, 1], repeated by its seed;
+    both stay out of training mode, and the base has no action of its own."""
+    still = ConstantPolicy(np.array([0.0]))
+    first = still.act(np.zeros((9, 64, 64)), sample=True)
+    assert first.dtype == np.float32 and first.tolist() == [0.0]
+    first[0] = 1.0
+    assert still.act(np.zeros((9, 64, 64)), sample=False).tolist() == [0.0]
+    a, b = RandomPolicy((2,), seed=5), RandomPolicy((2,), seed=5)
+    draws = np.stack([a.act(None, sample=False) for _ in range(200)])
+    assert np.array_equal(draws, np.stack([b.act(None, sample=False) for _ in range(200)]))
+    assert draws.dtype == np.float32 and draws.min() >= -1 and draws.max() <= 1
+    assert draws.min() < -0.9 and draws.max() > 0.9  # spread over the range, not a constant
+    for policy in (still, a):
+        assert policy.train(True) is policy and policy.training is False
+        policy.reset()
+    with pytest.raises(NotImplementedError):
+        ScriptedPolicy().act(None, sample=False)
