@@ -158,18 +158,16 @@ def replay(env: Any, data: dict[str, Any], seed: int = 0) -> tuple[np.ndarray, f
     return np.stack(stacks), gap
 
 
-def state_probe(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
-                groups: np.ndarray | None = None, train_fraction: float = 0.8) -> np.ndarray:
-    """Held-out R^2 of a ridge regression from `features` (N, D) to each state variable.
+def held_out_predictions(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
+                         groups: np.ndarray | None = None, train_fraction: float = 0.8
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """The linear probe's held-out predictions of each state variable from `features`:
+    (N, S) predictions and the (N,) mask of the samples that were predicted.
 
-    With `groups` (each sample's episode) of at least two values: leave one episode out.
-    Each episode is predicted by a probe fitted on the others, and R^2 is taken over all
-    these held-out predictions against the variance of all the states. Whole episodes are
-    held out, so neighbouring frames do not leak; every episode is scored, so one unusual
-    episode (one where the pole fell) weighs as one of several, not as the whole test set.
-    Without them: fitted on the first `train_fraction` of the (time-ordered) samples and
-    scored on the rest. A linear probe: a state variable the critic's MLP could read only
-    through a complicated function scores low."""
+    With `groups` (each sample's episode) of at least two values: leave one episode out,
+    each episode predicted by a ridge regression fitted on the others (every sample is
+    predicted). Without them: fitted on the first `train_fraction` of the (time-ordered)
+    samples, the rest predicted."""
     x = np.asarray(features, np.float64)
     y = np.asarray(states, np.float64)
     n = len(x)
@@ -181,16 +179,55 @@ def state_probe(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
         if cut < 2 or n - cut < 2:
             raise ValueError(f"state_probe needs more samples than {n}")
         folds = [np.arange(n) >= cut]
-    predicted = np.empty_like(y)
+    predicted = np.full_like(y, np.nan)
     for test in folds:
         predicted[test] = _ridge_fit(x[~test], y[~test], ridge)(x[test])
-    scored = np.any(folds, axis=0)
+    return predicted, np.any(folds, axis=0)
+
+
+def state_probe(features: np.ndarray, states: np.ndarray, ridge: float = 1e-3,
+                groups: np.ndarray | None = None, train_fraction: float = 0.8) -> np.ndarray:
+    """Held-out R^2 of a ridge regression from `features` (N, D) to each state variable.
+
+    With `groups` (each sample's episode) of at least two values: leave one episode out.
+    Each episode is predicted by a probe fitted on the others, and R^2 is taken over all
+    these held-out predictions against the variance of all the states. Whole episodes are
+    held out, so neighbouring frames do not leak; every episode is scored, so one unusual
+    episode (one where the pole fell) is one of several, not the whole test set. It can
+    still decide the score: its states lie outside what the others show, so its
+    predictions are extrapolations, and it holds much of the variance (`error_shares`
+    tells). Without groups: fitted on the first `train_fraction` of the (time-ordered)
+    samples and scored on the rest. A linear probe: a state variable the critic's MLP
+    could read only through a complicated function scores low."""
+    return _held_out_r2(*held_out_predictions(features, states, ridge, groups,
+                                              train_fraction), states)
+
+
+def _held_out_r2(predicted: np.ndarray, scored: np.ndarray, states: np.ndarray) -> np.ndarray:
+    y = np.asarray(states, np.float64)
     residual = ((predicted[scored] - y[scored]) ** 2).sum(0)
     total = ((y[scored] - y[scored].mean(0)) ** 2).sum(0)
     # A state that does not vary has no variance to explain: R^2 is undefined (NaN).
     constant = total <= 1e-12 * np.maximum(1.0, (y[scored] ** 2).sum(0))
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(constant, np.nan, 1.0 - residual / np.where(constant, 1.0, total))
+
+
+def error_shares(predicted: np.ndarray, states: np.ndarray, groups: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Each group's share of the probe's held-out squared error, per state variable:
+    the groups (G,) and their shares (G, S), each column summing to 1 over the predicted
+    samples (NaN where the probe made no error at all). One episode with most of the error
+    is what a low R^2 rests on."""
+    y = np.asarray(states, np.float64)
+    err = (np.asarray(predicted, np.float64) - y) ** 2
+    err[np.isnan(err)] = 0.0  # samples the probe did not predict (a time split's fit)
+    g = np.asarray(groups)
+    names = np.unique(g)
+    per = np.stack([err[g == e].sum(0) for e in names])
+    total = per.sum(0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return names, np.where(total > 0, per / np.where(total > 0, total, 1.0), np.nan)
 
 
 def _ridge_fit(x: np.ndarray, y: np.ndarray,
@@ -293,7 +330,7 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
       (association);
     - disentanglement.csv (MIG, DCI, SAP per suite and latent kind), importance.csv and
       importance.png (DCI latent-to-state importance), state_correlation.png/.csv,
-      state_probe.csv, latent_trajectories.png;
+      state_probe.csv and state_probe_episodes.csv, latent_trajectories.png;
     - association.csv/.png: how far the association moves the encoder's output, and how
       often the same state maps to the same codebook entries under other visuals;
     - q_values.png/.csv (critic).
@@ -409,14 +446,30 @@ def _state_correlation(data: dict[str, Any], read: str, title: str, out: Path,
 def _state_probe_part(data: dict[str, Any], out: Path, summary: dict[str, Any]) -> list[str]:
     """state_probe.csv: how much of the state a linear probe reads from what the critic
     sees, the (associated) latents of the whole stack, against the continuous ones before
-    association (what the association keeps)."""
-    probe = {k: state_probe(data[k], data["states"], groups=data["episodes"])
-             for k in ("z_d_stack", "z_stack") if k in data}
+    association (what the association keeps); state_probe_episodes.csv: each analysis
+    episode's share of the probe's held-out error, to tell a low R^2 that one unusual
+    episode decides (a pole that fell only there) from one spread over all of them."""
+    episodes = data["episodes"]
+    kinds = [k for k in ("z_d_stack", "z_stack") if k in data]
+    probe, shares = {}, {}
+    for k in kinds:
+        predicted, scored = held_out_predictions(data[k], data["states"], groups=episodes)
+        probe[k] = _held_out_r2(predicted, scored, data["states"])
+        shares[k] = error_shares(predicted, data["states"], episodes)
     with open(out / "state_probe.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["features", *data["state_names"]])
         for k, r2 in probe.items():
             w.writerow([k, *["n/a" if np.isnan(v) else f"{v:.4f}" for v in r2]])
+    with open(out / "state_probe_episodes.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["features", "episode", "return", "frames",
+                    *[f"{n} error share" for n in data["state_names"]]])
+        for k, (names, share) in shares.items():
+            for e, row in zip(names, share, strict=True):
+                here = episodes == e
+                w.writerow([k, int(e), f"{data['rewards'][here].sum():.1f}", int(here.sum()),
+                            *["n/a" if np.isnan(v) else f"{v:.4f}" for v in row]])
 
     def shown(r2: np.ndarray) -> list[float | None]:  # undefined (constant state): null
         return [None if np.isnan(v) else round(float(v), 3) for v in r2]
@@ -424,7 +477,7 @@ def _state_probe_part(data: dict[str, Any], out: Path, summary: dict[str, Any]) 
     if "z_d_stack" in probe:
         summary["state_probe_r2_associated_stack"] = shown(probe["z_d_stack"])
     summary["state_probe_r2_continuous_stack"] = shown(probe["z_stack"])
-    return ["state_probe.csv"]
+    return ["state_probe.csv", "state_probe_episodes.csv"]
 
 
 def _trajectories(env: Any, data: dict[str, Any], read: str, title: str,

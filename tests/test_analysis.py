@@ -12,6 +12,8 @@ from alda.analysis import (
     collect,
     critic_diagnostics,
     discounted_returns,
+    error_shares,
+    held_out_predictions,
     latents_of,
     replay,
     state_probe,
@@ -44,7 +46,8 @@ def test_analysis_outputs(tmp_path):
     assert np.allclose(data["z_stack"][:, -12:], data["z"], atol=1e-4)
     for name in ("reconstructions.png", "traversals.png", "codebook_usage.png",
                  "codebook_usage.csv", "state_correlation.png", "state_correlation.csv",
-                 "state_probe.csv", "q_values.png", "q_values.csv", "disentanglement.csv",
+                 "state_probe.csv", "state_probe_episodes.csv", "q_values.png",
+                 "q_values.csv", "disentanglement.csv",
                  "importance.csv", "importance.png", "association.csv", "association.png",
                  "latent_trajectories.png"):
         assert (tmp_path / name).is_file(), name
@@ -78,6 +81,18 @@ def test_analysis_outputs(tmp_path):
     assert corr.shape == (12, data["states"].shape[1]) and np.all(np.abs(corr) <= 1 + 1e-6)
     assert summary["frames"] == 60 and summary["psnr_db"] > 0
     assert len(summary["state_probe_r2_associated_stack"]) == data["states"].shape[1]
+    # Each analysis episode's share of the probe's error, per feature kind: the shares of a
+    # state variable sum to 1 over the episodes, and each row names its episode's return.
+    with open(tmp_path / "state_probe_episodes.csv") as f:
+        shares = list(csv.DictReader(f))
+    assert [(r["features"], r["episode"]) for r in shares] == [
+        ("z_d_stack", "0"), ("z_d_stack", "1"), ("z_stack", "0"), ("z_stack", "1")]
+    assert [float(r["return"]) for r in shares[:2]] == summary["episode_returns"]
+    assert sum(int(r["frames"]) for r in shares[:2]) == 60
+    for kind in (shares[:2], shares[2:]):
+        for name in ("slider position", "hinge_1 velocity"):
+            total = sum(float(r[f"{name} error share"]) for r in kind)
+            assert total == pytest.approx(1.0, abs=1e-3)
     rows = np.genfromtxt(tmp_path / "q_values.csv", delimiter=",", names=True)
     assert len(rows) == 60 and len(summary["q_spread_over_actions"]) == 1
     # Within an episode the returns obey G_t = r_t + discount * G_{t+1}.
@@ -136,6 +151,39 @@ def test_state_probe_holds_out_whole_episodes_hand_worked():
     # Without groups: the first 80% (4 samples, mean 1) predicts the last 2 (both 4), whose
     # own variance is 0: R^2 is undefined there, NaN (it used to print 1 - 18/1e-12).
     assert np.isnan(state_probe(x, y)[0])
+
+
+def test_error_shares_hand_worked():
+    # The hand-worked probe above: episodes [0, 0], [2, 2], [4, 4] predicted 3, 2 and 1;
+    # squared errors 2*9, 0 and 2*9 of 36: shares 0.5, 0 and 0.5.
+    x = np.zeros((6, 1))
+    y = np.array([[0.0], [0.0], [2.0], [2.0], [4.0], [4.0]])
+    groups = np.array([0, 0, 1, 1, 2, 2])
+    predicted, scored = held_out_predictions(x, y, groups=groups)
+    assert scored.all() and np.allclose(predicted[:, 0], [3, 3, 2, 2, 1, 1])
+    names, shares = error_shares(predicted, y, groups)
+    assert names.tolist() == [0, 1, 2] and np.allclose(shares[:, 0], [0.5, 0.0, 0.5])
+    # A time split predicts only its last fifth: the fitted samples carry no error.
+    predicted, scored = held_out_predictions(x, y)
+    assert scored.tolist() == [False] * 4 + [True] * 2 and np.isnan(predicted[:4]).all()
+    assert np.allclose(error_shares(predicted, y, groups)[1][:, 0], [0.0, 0.0, 1.0])
+
+
+def test_one_episode_outside_the_others_decides_the_probe_and_its_share_says_so():
+    # The features read the state through a saturating function (an encoder), linear over
+    # the narrow band four calm episodes visit; the fifth (a pole that fell) spreads far
+    # outside it. Held out, it is an extrapolation from the band: most of the error and a
+    # low R^2, although without it the same probe reads the state almost exactly.
+    rng = np.random.default_rng(3)
+    s = np.concatenate([0.1 * rng.normal(size=400), 1.5 * rng.normal(size=100)])[:, None]
+    x = np.c_[np.tanh(2.0 * s), 0.01 * rng.normal(size=(500, 1))]
+    groups = np.repeat(np.arange(5), 100)
+    assert state_probe(x, s, groups=groups)[0] < 0.5
+    assert state_probe(x[:400], s[:400], groups=groups[:400])[0] > 0.99
+    predicted, _ = held_out_predictions(x, s, groups=groups)
+    _, shares = error_shares(predicted, s, groups)
+    assert shares[4, 0] > 0.9 and shares[:4, 0].max() < 0.05
+    assert shares[:, 0].sum() == pytest.approx(1.0)
 
 
 def test_state_probe_of_a_constant_state_is_undefined_not_one():
