@@ -367,6 +367,9 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
         skip("codebook usage, traversals and association",
              f"{agent.name} has no associative latent")
     files += _state_correlation(data, read, f"{suite}, {at}", out, summary)
+    summary["episode_returns"] = [
+        round(float(data["rewards"][data["episodes"] == e].sum()), 1)
+        for e in range(int(data["episodes"].max()) + 1)]
     files += _state_probe_part(data, out, summary)
     why_not = _why_no_metrics(data)
     if why_not:
@@ -375,9 +378,6 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
         files += _disentanglement_parts(views, data["states"], names, data["episodes"], read,
                                         at, out, summary, seed)
     files += _trajectories(env, data, read, f"{suite}, {at}", out)
-    summary["episode_returns"] = [
-        round(float(data["rewards"][data["episodes"] == e].sum()), 1)
-        for e in range(int(data["episodes"].max()) + 1)]
     summary["mean_abs_action"] = np.abs(data["actions"]).mean(0).round(3).tolist()
     if has_critic(agent):
         files += _critic_figures(agent, data, out, summary, f"{suite}, {at}")
@@ -447,8 +447,9 @@ def _state_probe_part(data: dict[str, Any], out: Path, summary: dict[str, Any]) 
     """state_probe.csv: how much of the state a linear probe reads from what the critic
     sees, the (associated) latents of the whole stack, against the continuous ones before
     association (what the association keeps); state_probe_episodes.csv: each analysis
-    episode's share of the probe's held-out error, to tell a low R^2 that one unusual
-    episode decides (a pole that fell only there) from one spread over all of them."""
+    episode's share of the probe's held-out error (beside its return, the summary's
+    `episode_returns`), to tell a low R^2 that one unusual episode decides (a pole that
+    fell only there) from one spread over all of them."""
     episodes = data["episodes"]
     kinds = [k for k in ("z_d_stack", "z_stack") if k in data]
     probe, shares = {}, {}
@@ -467,8 +468,8 @@ def _state_probe_part(data: dict[str, Any], out: Path, summary: dict[str, Any]) 
                     *[f"{n} error share" for n in data["state_names"]]])
         for k, (names, share) in shares.items():
             for e, row in zip(names, share, strict=True):
-                here = episodes == e
-                w.writerow([k, int(e), f"{data['rewards'][here].sum():.1f}", int(here.sum()),
+                w.writerow([k, int(e), f"{summary['episode_returns'][int(e)]:.1f}",
+                            int((episodes == e).sum()),
                             *["n/a" if np.isnan(v) else f"{v:.4f}" for v in row]])
 
     def shown(r2: np.ndarray) -> list[float | None]:  # undefined (constant state): null
