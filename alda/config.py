@@ -479,7 +479,7 @@ def make_config(preset: str | None, overrides: list[str] | None, *,
 
     The caller hands in what it validates against: `agent_configs` maps each agent name to
     its config dataclass, `suites` lists the accepted evaluation suites (this module
-    imports neither agents nor environments; `alda.train.make_config` passes both)."""
+    imports neither agents nor environments; `alda.run.loop.make_config` passes both)."""
     data = load_preset(preset) if preset else {}
     name = str(data.get("agent_name", "alda"))
     for item in overrides or []:  # the agent's own keys depend on which agent is chosen
@@ -533,7 +533,7 @@ def step_count_problems(t: TrainConfig) -> list[str]:
 
 
 def replay_capacity(t: TrainConfig) -> int:
-    """The transitions the replay buffer holds (alda/train.py allocates it so): the
+    """The transitions the replay buffer holds (alda/run/loop.py allocates it so): the
     configured capacity, or no more than the run can collect."""
     return min(t.buffer_capacity, t.steps + t.steps // 10 + 10)
 

@@ -23,7 +23,7 @@ import numpy as np
 from alda.agents.base import Agent
 from alda.config import EnvConfig
 from alda.errors import AldaError
-from alda.logger import CSVLog
+from alda.run.logs import CSVLog
 
 # Evaluation episodes use seeds far from the training episodes' seeds.
 EVAL_SEED_OFFSET = 1_000_000

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from alda.agents import AGENTS
-from alda.bench import run
+from alda.perf.bench import run
 
 SETTINGS = {"svea": {"augmentation": "conv"}}
 COLUMNS = ("fp32", "bf16", "bf16_compile_default")

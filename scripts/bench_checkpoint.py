@@ -1,5 +1,5 @@
 """Checkpoint cost against run length: the old full copy of the replay buffer at every
-checkpoint against the incremental chunks (alda/replay_store.py), with the real ALDA
+checkpoint against the incremental chunks (alda/run/replay_chunks.py), with the real ALDA
 agent's training state, fsync included, on this machine's disk.
 
     .venv/bin/python scripts/bench_checkpoint.py --out docs/results/checkpoint_bench
@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from alda.agents import make
-from alda.checkpoint import CheckpointDir
+from alda.perf.runtime import cpu_model
 from alda.replay import ReplayBuffer
-from alda.replay_store import ReplayStore, write_manifest
-from alda.runtime import cpu_model
+from alda.run.checkpoint_files import CheckpointDir
+from alda.run.replay_chunks import ReplayStore, write_manifest
 
 OBS = (9, 64, 64)
 EPISODE = 500  # agent steps per episode (action repeat 2)
@@ -112,7 +112,7 @@ def main() -> None:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    from alda.plots import pyplot
+    from alda.report.curves import pyplot
 
     plt = pyplot()
 

@@ -28,9 +28,9 @@ threads = int(sys.argv[1]); seconds = float(sys.argv[2])
 import torch
 if threads:
     torch.set_num_threads(threads)
-from alda.bench import _filled_replay
+from alda.perf.bench import _filled_replay
 from alda.agents import make
-from alda.runtime import tune_allocator
+from alda.perf.runtime import tune_allocator
 tune_allocator()
 torch.manual_seed(0)
 buf = _filled_replay(action_dim=1)

@@ -30,8 +30,8 @@ import numpy as np
 
 from alda.errors import AldaError
 from alda.evaluate import ConstantPolicy, Evaluator, eval_seed, run_episodes
-from alda.report import load_run, random_return
-from alda.rundir import config_from_run
+from alda.report.build import load_run, random_return
+from alda.run.directory import config_from_run
 
 
 def logged_random_return(run_dir: Path) -> float:

@@ -10,7 +10,7 @@ with the pixel target), and reports
 - the stage-1 wall-clock (the DAE's part and the beta-VAE's);
 - every update's losses (updates.csv: the DAE's loss; the beta-VAE's KL, reconstruction
   and total);
-- a linear probe (ridge regression, alda.analysis.held_out_predictions) from the frozen
+- a linear probe (ridge regression, alda.analysis.analyze.held_out_predictions) from the frozen
   posterior means of single frames to the simulator's state (PixelDMC.state_variables:
   the cart's position, the pole angle's cos and sin, the two velocities): fitted on the
   means of the stage-1 frames, scored (held-out R^2) on frames of other random-action
@@ -37,12 +37,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from alda import analysis_figures as figures
 from alda.agents import make
-from alda.analysis import held_out_predictions
+from alda.analysis.analyze import figures as figures
+from alda.analysis.analyze import held_out_predictions
 from alda.evaluate import make_suite_env
 from alda.replay import ReplayBuffer
-from alda.train import make_config
+from alda.run.loop import make_config
 
 PROTOCOL = ["env.task=cartpole-balance", "env.action_repeat=8", "env.frame_stack=3",
             "env.image_size=64"]

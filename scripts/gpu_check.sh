@@ -14,6 +14,6 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader ||
 /tmp/alda-gpu-venv/bin/alda bench --repeats 20 --compile reduce-overhead --json > "${OUT:-.}/bench-gpu.json"
 /tmp/alda-gpu-venv/bin/python - "${OUT:-.}/bench-gpu.json" <<'PY'
 import json, sys
-from alda.bench import format_table
+from alda.perf.bench import format_table
 print(format_table(json.load(open(sys.argv[1]))))
 PY

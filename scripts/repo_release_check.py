@@ -133,9 +133,9 @@ def parameter_pairs(rel: object, ours: RePo) -> list[tuple[str, torch.nn.Paramet
 def batch_from_run(run: Path, agent: RePo, batch: int, length: int, seed: int):
     """A RePo run's final checkpoint into `agent`, and `batch` stretches of `length` steps
     inside one episode each from its replay buffer."""
-    from alda.checkpoint import load_checkpoint
     from alda.replay import ReplayBuffer, SequenceBatch
-    from alda.replay_store import ReplayStore, read_manifest
+    from alda.run.checkpoint_files import load_checkpoint
+    from alda.run.replay_chunks import ReplayStore, read_manifest
 
     checkpoints = sorted((run / "checkpoints").glob("step_*.pt"))
     if not checkpoints:

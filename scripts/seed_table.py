@@ -1,5 +1,5 @@
-"""The per-seed tables of docs/results/earlier_experiments.md, from the runs' own eval.csv files, so the
-page is never typed by hand:
+"""The per-seed tables of docs/results/earlier_experiments.md, from the runs' own eval.csv
+files, so the page is never typed by hand:
 
     .venv/bin/python scripts/seed_table.py docs/results/cartpole_balance_seeds/seed_{1,2,3}
 
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from alda.errors import AldaError
-from alda.report import Run, load_run, random_return
+from alda.report.build import Run, load_run, random_return
 
 
 def cell(value: float) -> str:

@@ -40,9 +40,9 @@ from torch import nn
 from torch.nn import functional as F
 
 from alda.agents.repo import RePo, RePoConfig
-from alda.checkpoint import load_checkpoint, save_checkpoint
 from alda.envs.rendering import import_suite
 from alda.replay import SequenceBatch
+from alda.run.checkpoint_files import load_checkpoint, save_checkpoint
 
 STATE_DIM, ACTION_DIM = 5, 1  # cartpole: cart position, pole cos and sin; two velocities
 

@@ -215,7 +215,7 @@ def test_update_schedule_actor_and_targets_every_second_step():
 def test_one_encoder_pass_equals_separate_passes():
     """The fast path gives every loss and every parameter's update of the straightforward
     computation (each loss encoding its own full stacks)."""
-    from alda.bench import SeparatePassesALDA
+    from alda.perf.bench import SeparatePassesALDA
 
     torch.manual_seed(0)
     fast = make("alda", OBS, 2)

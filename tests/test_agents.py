@@ -12,11 +12,11 @@ import yaml
 from test_train import same_agent, stop_after_update
 
 from alda.agents import AGENTS, load_agent, make
-from alda.analysis import analyze
+from alda.analysis.analyze import analyze
 from alda.envs import make_env
 from alda.errors import AldaError
 from alda.replay import Batch
-from alda.train import Trainer, make_config
+from alda.run.loop import Trainer, make_config
 
 OBS = (9, 64, 64)
 SMALL = {"hidden_dim": 32, "embedding_size": 32}
@@ -378,7 +378,7 @@ def tiny_pair(name: str, speed: dict) -> tuple:
 
 def tiny_batches(agent, n: int = 2) -> list:
     """Batches of random frames of the kind the agent samples (transitions or sequences)."""
-    from alda.bench import _filled_replay
+    from alda.perf.bench import _filled_replay
 
     buf = _filled_replay(agent.action_dim, n=150, side=agent.obs_shape[-1])
     c = agent.config
@@ -392,7 +392,7 @@ def paired_steps(ref, other, steps: int = 2) -> list[tuple[dict, dict]]:
     of both agents on the same batches with the same sampling noise, each from the same
     weights and optimiser states (the reference's), so that each update's metrics differ
     only by how that update computes."""
-    from alda.bench import OneBatch
+    from alda.perf.bench import OneBatch
 
     out = []
     for step, batch in enumerate(tiny_batches(ref, steps + 1)):

@@ -1,4 +1,4 @@
-"""`alda.analysis` on real renders: every picture and table is written and consistent."""
+"""`alda.analysis.analyze` on real renders: every picture and table is written and consistent."""
 
 import csv
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from alda.agents import make
-from alda.analysis import (
+from alda.analysis.analyze import (
     analyze,
     collect,
     critic_diagnostics,

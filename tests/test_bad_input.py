@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from alda.checkpoint import load_checkpoint, save_checkpoint
 from alda.cli import main
 from alda.errors import AldaError
-from alda.train import Trainer, make_config
+from alda.run.checkpoint_files import load_checkpoint, save_checkpoint
+from alda.run.loop import Trainer, make_config
 
 # 40 agent steps per episode (action repeat 25), 32x32 frames, small heads: seconds a run.
 TINY = ["train.steps=30", "train.eval_episodes=0", "train.seed_steps=10",
@@ -275,7 +275,7 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path, capsys):
 
 
 def test_write_metadata_failing_is_one_error(tmp_path, monkeypatch):
-    from alda.rundir import write_metadata
+    from alda.run.directory import write_metadata
 
     def full(self, *args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -289,7 +289,7 @@ def test_write_metadata_failing_is_one_error(tmp_path, monkeypatch):
 def test_force_moves_aside_under_a_free_name(tmp_path, monkeypatch, capsys):
     import time
 
-    from alda.rundir import prepare_run_dir
+    from alda.run.directory import prepare_run_dir
 
     monkeypatch.setattr(time, "strftime", lambda fmt, *a: "20250101-000000")
     run = tmp_path / "run"
@@ -330,14 +330,14 @@ class _FullDisk:
 
 def test_a_full_disk_while_logging_is_one_error_and_leaves_the_file_whole(tmp_path,
                                                                           monkeypatch):
-    import alda.logger
-    from alda.logger import CSVLog
+    import alda.run.logs
+    from alda.run.logs import CSVLog
 
     path = tmp_path / "train.csv"
     log = CSVLog(path)
     log.write({"step": 1, "loss": 0.5})
     before = path.read_bytes()
-    monkeypatch.setattr(alda.logger, "open", lambda *a, **k: _FullDisk(open(*a, **k)),
+    monkeypatch.setattr(alda.run.logs, "open", lambda *a, **k: _FullDisk(open(*a, **k)),
                         raising=False)
     for row in ({"step": 2, "loss": 0.25},  # appended
                 {"step": 2, "loss": 0.25, "psnr": 30.0}):  # a new column: rewritten
@@ -353,9 +353,9 @@ def test_a_full_disk_while_logging_is_one_error_and_leaves_the_file_whole(tmp_pa
 
 
 def test_a_full_disk_during_training_is_one_line(tmp_path, capsys, monkeypatch):
-    import alda.logger
+    import alda.run.logs
 
-    monkeypatch.setattr(alda.logger, "open", lambda *a, **k: _FullDisk(open(*a, **k)),
+    monkeypatch.setattr(alda.run.logs, "open", lambda *a, **k: _FullDisk(open(*a, **k)),
                         raising=False)
     out = tmp_path / "run"
     assert main(["train", "--config", "cpu", "--out", str(out), *TINY]) == 2

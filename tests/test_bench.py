@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from alda.bench import _filled_replay, time_updates
+from alda.perf.bench import _filled_replay, time_updates
 
 
 def test_time_updates_counts_more_flops_for_the_straightforward_computation():
@@ -23,8 +23,8 @@ def test_time_updates_counts_more_flops_for_the_straightforward_computation():
 def test_tune_layers_times_every_conv_call_of_an_update_and_recommends_valid_layers():
     from alda.agents import make
     from alda.agents.sac_alda import CONV_LAYER_NAMES
-    from alda.bench import tune_layers
     from alda.config import parse_overrides
+    from alda.perf.bench import tune_layers
 
     r = tune_layers("fp32", batch_size=2, action_dim=2, repeats=1)
     assert list(r["layers"]) == list(CONV_LAYER_NAMES)
@@ -42,7 +42,7 @@ def test_tune_layers_times_every_conv_call_of_an_update_and_recommends_valid_lay
 
 @pytest.mark.slow
 def test_release_like_variant_runs_the_same_update_in_a_default_allocator_process():
-    from alda.runtime import tune_allocator
+    from alda.perf.runtime import tune_allocator
 
     tune_allocator()
     buf = _filled_replay(action_dim=2, n=300)
@@ -57,8 +57,8 @@ def test_release_like_variant_runs_the_same_update_in_a_default_allocator_proces
 
 
 def test_bf16_is_timed_only_where_native_or_asked(monkeypatch):
-    import alda.fastpath as fastpath
-    from alda.bench import bf16_timed, variants_for
+    import alda.perf.fastpath as fastpath
+    from alda.perf.bench import bf16_timed, variants_for
 
     cpu = torch.device("cpu")
     monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ())  # emulated bf16

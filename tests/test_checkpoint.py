@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from alda.checkpoint import CheckpointDir, load_checkpoint, save_checkpoint
 from alda.errors import AldaError
+from alda.run.checkpoint_files import CheckpointDir, load_checkpoint, save_checkpoint
 
 
 def test_roundtrip(tmp_path):

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from alda.agents import make
-from alda.rundir import config_from_run
+from alda.run.directory import config_from_run
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = sorted(p.parent for p in (ROOT / "docs" / "results").rglob("config.yaml"))

@@ -6,7 +6,7 @@ import pytest
 
 from alda.config import load_preset, preset_names
 from alda.errors import AldaError
-from alda.train import make_config
+from alda.run.loop import make_config
 
 
 def test_presets_resolve_and_match_the_paper():

@@ -18,7 +18,7 @@ from alda.evaluate import (
     eval_seed,
     make_suite_env,
 )
-from alda.rundir import config_from_run
+from alda.run.directory import config_from_run
 
 
 def write_run(run: Path, random_return: float | None) -> Path:

@@ -13,7 +13,7 @@ from alda.agents import make
 from alda.agents.darla import DARLAConfig, beta_vae_loss, kl_to_standard_normal
 from alda.errors import AldaError
 from alda.replay import ReplayBuffer
-from alda.train import Trainer, make_config
+from alda.run.loop import Trainer, make_config
 
 OBS = (9, 32, 32)
 
@@ -277,7 +277,7 @@ def test_a_config_written_before_the_dae_target_loads_as_the_pixel_target():
     from pathlib import Path
 
     from alda.config import build_dataclass, load_yaml
-    from alda.rundir import normalized_config
+    from alda.run.directory import normalized_config
 
     # The comparison's DARLA run, committed before the key existed.
     run = Path(__file__).parents[1] / "docs/results/comparison_cartpole/" \

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from alda.disentanglement import (
+from alda.analysis.disentanglement import (
     completeness_per_factor,
     dci_scores,
     discretize,

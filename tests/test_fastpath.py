@@ -2,8 +2,8 @@
 
 import torch
 
-import alda.fastpath as fastpath
-from alda.fastpath import FastPath, cpu_bf16_flags, resolve_precision
+import alda.perf.fastpath as fastpath
+from alda.perf.fastpath import FastPath, cpu_bf16_flags, resolve_precision
 
 SAPPHIRE_RAPIDS = "processor\t: 0\nflags\t\t: fpu avx2 avx512f avx512_bf16 amx_bf16 amx_tile\n"
 EPYC_AVX2 = "processor\t: 0\nflags\t\t: fpu sse4_2 avx avx2 fma\n"

@@ -16,7 +16,7 @@ from test_train import TINY, _cli, rows, same_agent, stop_after_update
 
 from alda.envs import make_env
 from alda.errors import AldaError
-from alda.train import Trainer, make_config
+from alda.run.loop import Trainer, make_config
 
 RUN = TINY + ["train.steps=200", "train.checkpoint_every=40", "train.eval_every=100",
               "train.deterministic=true"]
@@ -189,9 +189,9 @@ def test_disk_full_during_a_checkpoint_keeps_the_previous_one(small_disk, uninte
 
 
 def test_a_checkpoint_with_the_old_full_buffer_copy_still_resumes(tmp_path, uninterrupted):
-    from alda.checkpoint import load_checkpoint, save_checkpoint
     from alda.replay import ReplayBuffer
-    from alda.replay_store import ReplayStore, read_manifest
+    from alda.run.checkpoint_files import load_checkpoint, save_checkpoint
+    from alda.run.replay_chunks import ReplayStore, read_manifest
 
     run = tmp_path / "run"
     t = Trainer(make_config("cpu", RUN + ["train.steps=80"]), run, quiet=True)

@@ -19,7 +19,7 @@ from alda.agents.base import Agent
 from alda.cli import main
 from alda.config import option
 from alda.replay import ReplayBuffer
-from alda.train import Trainer, make_config
+from alda.run.loop import Trainer, make_config
 
 TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
         "train.seed_steps=20", "train.seed_updates=4", "train.batch_size=8",
@@ -204,6 +204,6 @@ def test_layering_config_imports_no_agents_and_nothing_probes_gl_at_import():
     import sys
 
     code = ("import sys, alda.config; bad = [m for m in ('alda.agents', 'alda.envs') "
-            "if m in sys.modules]; assert not bad, bad; import alda.train, alda.cli; "
+            "if m in sys.modules]; assert not bad, bad; import alda.run.loop, alda.cli; "
             "assert 'dm_control' not in sys.modules and 'OpenGL' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -18,10 +18,10 @@ import yaml
 from alda import agents
 from alda.agents import load_agent, register
 from alda.agents.sac_alda import SACALDA
-from alda.checkpoint import load_checkpoint, save_checkpoint
 from alda.cli import main
 from alda.errors import AldaError
-from alda.train import Trainer, make_config
+from alda.run.checkpoint_files import load_checkpoint, save_checkpoint
+from alda.run.loop import Trainer, make_config
 
 # 40 agent steps per episode (action repeat 25), 32x32 frames, small heads: seconds a run.
 TINY = ["train.steps=40", "train.checkpoint_every=40", "train.eval_episodes=1",

@@ -17,7 +17,7 @@ import pytest
 from alda.cli import main
 from alda.config import dump_yaml, load_preset, load_yaml, to_dict
 from alda.errors import AldaError, quoted, resume_command, shorten
-from alda.train import make_config
+from alda.run.loop import make_config
 
 SWEEP = "tasks: [cartpole-balance]\nagents: [alda]\nseeds: [1]\n"
 
@@ -63,7 +63,7 @@ def test_an_alias_alone_is_refused_naming_the_file_and_line(tmp_path):
 
 
 def test_an_alias_bomb_in_a_sweep_file_is_refused_at_once(tmp_path):
-    from alda.sweep import load_sweep
+    from alda.sweep.driver import load_sweep
 
     path = tmp_path / "sweep.yaml"
     path.write_text(SWEEP + bomb().replace("note:", "settings:\n  note:"))
@@ -150,7 +150,7 @@ def test_an_error_quoting_a_long_value_is_short(tmp_path, capsys, write, args, l
     SWEEP + "budget:\n  steps: 1" + "0" * 400 + "\n",
 ])
 def test_a_sweep_error_quoting_a_long_value_is_short(tmp_path, text):
-    from alda.sweep import load_sweep
+    from alda.sweep.driver import load_sweep
 
     path = tmp_path / "sweep.yaml"
     path.write_text(text)
@@ -250,7 +250,7 @@ def test_a_step_count_beyond_a_billion_is_refused(tmp_path, capsys, override, ke
 
 
 def test_a_billion_steps_is_still_accepted_and_a_resume_cannot_pass_the_ceiling(tmp_path):
-    from alda.train import resume_config
+    from alda.run.loop import resume_config
 
     assert make_config("cpu", ["train.steps=1000000000"]).train.steps == 10**9
     run = tmp_path / "run"
@@ -261,7 +261,7 @@ def test_a_billion_steps_is_still_accepted_and_a_resume_cannot_pass_the_ceiling(
 
 
 def test_a_sweeps_budget_beyond_a_billion_steps_is_refused(tmp_path):
-    from alda.sweep import load_sweep
+    from alda.sweep.driver import load_sweep
 
     path = tmp_path / "sweep.yaml"
     path.write_text(SWEEP + "budget:\n  steps: 1000000000000000\n")
@@ -286,8 +286,8 @@ def _pasted(text: str) -> list[str]:
 
 
 def test_printed_resume_commands_quote_the_run_directory(tmp_path, capsys):
-    from alda.checkpointing import RunCheckpoints
-    from alda.rundir import in_use, prepare_run_dir
+    from alda.run.checkpoints import RunCheckpoints
+    from alda.run.directory import in_use, prepare_run_dir
 
     run = tmp_path / "my runs" / "walker (seed 1)"
     run.mkdir(parents=True)

@@ -15,13 +15,13 @@ from pathlib import Path
 import pytest
 from test_train import rows, tiny
 
-from alda import lease as lease_module
-from alda.checkpoint import load_checkpoint, save_checkpoint
 from alda.cli import main
 from alda.errors import AldaError
-from alda.logger import CSVLog
-from alda.rundir import config_from_run, lock_run_dir
-from alda.train import Trainer
+from alda.run import lease as lease_module
+from alda.run.checkpoint_files import load_checkpoint, save_checkpoint
+from alda.run.directory import config_from_run, lock_run_dir
+from alda.run.logs import CSVLog
+from alda.run.loop import Trainer
 
 WALL = ("steps_per_s", "updates_per_s", "elapsed_s")
 
@@ -157,11 +157,11 @@ def test_a_loose_checkpoint_without_its_checksum_loads_with_a_line_saying_so(tmp
 
 def test_the_checksum_is_written_before_the_checkpoint(tmp_path, monkeypatch):
     """A process killed between the two writes leaves no checkpoint without checksum."""
-    import alda.checkpoint
+    import alda.run.checkpoint_files
 
     order = []
-    real = alda.checkpoint.atomic_write_bytes
-    monkeypatch.setattr(alda.checkpoint, "atomic_write_bytes",
+    real = alda.run.checkpoint_files.atomic_write_bytes
+    monkeypatch.setattr(alda.run.checkpoint_files, "atomic_write_bytes",
                         lambda p, *a: (order.append(p.name), real(p, *a)))
     save_checkpoint(tmp_path / "c.pt", {"step": 1, "config": {}})
     assert order == ["c.pt.sha256", "c.pt"]
@@ -297,7 +297,7 @@ def test_a_damaged_lock_is_said_and_taken_over_as_stale(tmp_path, capsys, name):
 
 def test_a_file_under_the_runs_own_checkpoint_name_is_moved_aside_not_overwritten(
         tmp_path, capsys):
-    from alda.checkpoint import CheckpointDir
+    from alda.run.checkpoint_files import CheckpointDir
 
     folder = CheckpointDir(tmp_path / "checkpoints", keep=2)
     folder.save(50, {"step": 50, "config": {}})

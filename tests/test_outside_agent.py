@@ -131,7 +131,7 @@ def test_an_installed_package_declares_its_agent_through_an_entry_point(tmp_path
     """A package's `[project.entry-points."alda.agents"]` (its dist-info entry_points.txt)
     makes the agent known by name: no --import, and it validates like a built-in one."""
     from alda import agents
-    from alda.train import make_config
+    from alda.run.loop import make_config
 
     (tmp_path / "entrypkg").mkdir()
     (tmp_path / "entrypkg" / "__init__.py").write_text("")

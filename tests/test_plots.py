@@ -3,7 +3,7 @@
 import csv
 
 from alda.cli import main
-from alda.plots import eval_points, seconds_to_step, step_clock, time_to_level
+from alda.report.curves import eval_points, seconds_to_step, step_clock, time_to_level
 
 
 def write_csv(path, rows):
@@ -82,7 +82,7 @@ def test_compare_refuses_a_directory_that_is_not_a_run(tmp_path, capsys):
 
 
 def test_compare_draws_each_run_in_its_agents_colour():
-    from alda.plots import AGENT_COLOURS, SPARE_COLOURS, comparison_colours
+    from alda.report.curves import AGENT_COLOURS, SPARE_COLOURS, comparison_colours
 
     colours = comparison_colours({"b: alda bf16": "alda", "a: alda fp32": "alda",
                                   "sac+ae": "sac_ae", "mine": None})

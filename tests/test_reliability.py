@@ -16,7 +16,7 @@ from test_train import TINY, tiny  # the tiny run settings the training tests sh
 
 from alda.cli import main
 from alda.errors import AldaError
-from alda.train import Trainer
+from alda.run.loop import Trainer
 
 
 def _cli(args: list[str]) -> subprocess.Popen:

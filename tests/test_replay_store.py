@@ -1,11 +1,11 @@
-"""alda.replay_store: the replay written once, in checksummed chunks, and read back into
+"""alda.run.replay_chunks: the replay written once, in checksummed chunks, and read back into
 exactly the buffer that was saved."""
 
 import numpy as np
 import pytest
 
 from alda.replay import ReplayBuffer
-from alda.replay_store import DamagedChunk, ReplayStore
+from alda.run.replay_chunks import DamagedChunk, ReplayStore
 
 FRAME = (3, 8, 8)
 

@@ -14,7 +14,7 @@ from alda.agents import make
 from alda.agents.repo import RePoConfig, balanced_kl, dual_losses, lambda_return
 from alda.errors import AldaError
 from alda.replay import ReplayBuffer
-from alda.train import Trainer, make_config
+from alda.run.loop import Trainer, make_config
 
 SMALL = RePoConfig(belief_size=16, state_size=4, hidden_size=16, batch_size=3,
                    sequence_length=6, horizon=4, train_every=10, train_steps=2)

@@ -16,7 +16,7 @@ from scipy.stats import trim_mean
 
 from alda.cli import main
 from alda.errors import AldaError
-from alda.report import (
+from alda.report.build import (
     bootstrap_ci,
     curve,
     difference,
@@ -29,7 +29,7 @@ from alda.report import (
     report,
     separation,
 )
-from alda.report_figures import plot_task
+from alda.report.figures import plot_task
 
 # Student-t 97.5% quantiles for 1, 2 and 3 degrees of freedom, as printed in t tables.
 T975 = {1: 12.7062047, 2: 4.3026527, 3: 3.1824463}

@@ -19,8 +19,8 @@ import yaml
 from PIL import Image
 
 from alda.cli import main
-from alda.report import report
-from alda.report_html import SCRIPT
+from alda.report.build import report
+from alda.report.html import SCRIPT
 
 EVIL = "<script>alert(1)</script>"
 ODD_SUITE = "x<y>&z"

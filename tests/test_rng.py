@@ -1,4 +1,4 @@
-"""Checkpoint random state across devices: what is restored where (alda/rng.py), on any
+"""Checkpoint random state across devices: what is restored where (alda/run/rng.py), on any
 machine, and a CPU -> CUDA -> CPU resume where CUDA is present."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from alda import rng
-from alda.train import Trainer, make_config
+from alda.run import rng
+from alda.run.loop import Trainer, make_config
 
 
 def test_cpu_state_round_trips_and_continues_the_same_draws():

@@ -1,4 +1,4 @@
-"""alda.runtime.tune_allocator: freed activations stay in the process instead of being
+"""alda.perf.runtime.tune_allocator: freed activations stay in the process instead of being
 page-faulted in again on every update. Counted in page faults, not timed."""
 
 import os
@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from alda import runtime
+from alda.perf import runtime
 
 pytestmark = pytest.mark.skipif(not runtime.is_glibc(), reason="glibc malloc only")
 
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.skipif(not runtime.is_glibc(), reason="glibc malloc onl
 # not always fit the freed block, so the heap first grows by a few blocks.
 SCRIPT = """
 import resource, sys, torch
-from alda.runtime import tune_allocator
+from alda.perf.runtime import tune_allocator
 tuned = tune_allocator() if sys.argv[1] == "tune" else False
 def cycle():
     x = torch.empty(16 << 20)
@@ -75,7 +75,7 @@ def test_every_alda_command_tunes_the_allocator(monkeypatch, tmp_path):
 # Three updates of a small agent from one seed; prints a digest of every parameter.
 UPDATES = """
 import hashlib, sys, numpy as np, torch
-from alda.runtime import tune_allocator
+from alda.perf.runtime import tune_allocator
 if sys.argv[1] == "tune":
     assert tune_allocator()
 torch.use_deterministic_algorithms(True)

@@ -27,9 +27,9 @@ import pytest
 from test_faults import same_rows
 
 from alda.errors import AldaError
-from alda.lease import Lease, pid_alive
-from alda.rundir import COMMAND_ENV
-from alda.sweep import execute_run, hold_root, load_sweep, run_state
+from alda.run.directory import COMMAND_ENV
+from alda.run.lease import Lease, pid_alive
+from alda.sweep.driver import execute_run, hold_root, load_sweep, run_state
 
 LEASE_TIMEOUT_S = "10"
 SETTINGS = """\
@@ -404,7 +404,7 @@ def small_disk(mount_small_disk):
 @pytest.mark.slow
 def test_a_full_disk_stops_the_sweep_with_one_line_and_the_same_command_finishes_it(
         cluster, reference, small_disk, tmp_path):
-    from alda.checkpoint import load_checkpoint
+    from alda.run.checkpoint_files import load_checkpoint
 
     cluster.ensure_workers(2)
     root = small_disk / "root"
@@ -470,7 +470,7 @@ def test_a_driver_lease_is_refused_while_live_taken_over_when_stale_and_released
             refused.value)
         assert sorted(p.name for p in theirs.parent.iterdir()) == [theirs.name]
         # Disjoint runs (--only): both drive the same root.
-        from alda.sweep import select_runs
+        from alda.sweep.driver import select_runs
 
         mine = hold_root(root, select_runs(sweep, ["*seed1"]))
         mine.release()
@@ -486,7 +486,7 @@ def test_a_driver_lease_is_refused_while_live_taken_over_when_stale_and_released
 
 
 def test_a_lease_heartbeat_older_than_alda_lease_timeout_s_is_stale(tmp_path):
-    code = ("import json, time, sys; from pathlib import Path; from alda import lease; "
+    code = ("import json, time, sys; from pathlib import Path; from alda.run import lease; "
             "p = Path(sys.argv[1]); p.write_text(json.dumps({'host': 'elsewhere', "
             "'pid': 1, 'token': 't', 'since': 0, 'heartbeat': time.time() - 12})); "
             "print(lease.LEASE_TIMEOUT_S, lease.HEARTBEAT_S, lease.Lease.holder(p) is None)")
@@ -505,7 +505,7 @@ def test_a_lease_heartbeat_older_than_alda_lease_timeout_s_is_stale(tmp_path):
 def test_a_full_disk_is_told_apart_from_other_failures():
     import errno
 
-    from alda.sweep import disk_full_error
+    from alda.sweep.driver import disk_full_error
 
     try:
         try:
@@ -524,7 +524,7 @@ def test_a_full_disk_is_told_apart_from_other_failures():
 def test_a_run_that_finds_the_disk_full_stops_the_sweep_without_retries(tmp_path, capsys):
     from test_sweep import _HeldRay
 
-    from alda import sweep as sweep_module
+    from alda.sweep.driver import driver as sweep_module
 
     sweep = _sweep(tmp_path, [1, 2, 3])
     root = tmp_path / "root"
@@ -558,7 +558,7 @@ def test_a_released_lease_is_not_written_back_by_a_heartbeat_in_progress(tmp_pat
                                                                          monkeypatch):
     # Seen on the cluster: a task that returned within a heartbeat of taking its lease
     # left the lease file behind (released while its heartbeat was being written).
-    from alda import lease as lease_module
+    from alda.run import lease as lease_module
 
     monkeypatch.setattr(lease_module, "HEARTBEAT_S", 0.01)
     write = Lease._write

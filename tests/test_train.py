@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from alda.checkpoint import load_checkpoint
 from alda.cli import main
 from alda.errors import AldaError
-from alda.train import DivergenceError, Schedule, Trainer, make_config
+from alda.run.checkpoint_files import load_checkpoint
+from alda.run.loop import DivergenceError, Schedule, Trainer, make_config
 
 # 40 agent steps per episode (action repeat 25), 32x32 frames, small heads: seconds a run.
 TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
@@ -87,7 +87,7 @@ def test_tiny_run_writes_a_complete_run_directory(tmp_path):
                  "summary.md", "summary.json"):
         assert (run / name).is_file(), name
     # The run records the allocator setting it ran with (the alda command tunes it).
-    from alda.runtime import allocator_state
+    from alda.perf.runtime import allocator_state
 
     assert json.loads((run / "meta.json").read_text())["allocator"] == allocator_state()
     ckpts = sorted((run / "checkpoints").glob("step_*.pt"))
@@ -300,7 +300,7 @@ def test_each_suite_named_in_suite_eval_every_follows_its_own_interval():
 
 
 def test_meta_records_the_precision_auto_chose_and_why(tmp_path, monkeypatch):
-    import alda.fastpath as fastpath
+    import alda.perf.fastpath as fastpath
 
     monkeypatch.setattr(fastpath, "cpu_bf16_flags", lambda: ())  # a CPU without bf16
     cfg = tiny("train.steps=30", "train.eval_episodes=0", "speed.precision=auto")
@@ -343,7 +343,7 @@ def test_an_extended_run_keeps_its_last_evaluation_and_evaluates_on_schedule(tmp
 
 
 def test_meta_json_records_the_code_commit_and_what_started_the_run(tmp_path, monkeypatch):
-    from alda import rundir
+    from alda.run import directory as rundir
 
     repo = Path(rundir.__file__).resolve().parent
     head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"],

@@ -259,7 +259,7 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
                device: str | torch.device = "cpu") -> LoadedAgent:
     """The agent of a checkpoint (a path, or a state already loaded), with its weights and
     optimiser states, on `device`, and the run's config."""
-    from alda.checkpoint import load_checkpoint
+    from alda.run.checkpoint_files import load_checkpoint
 
     state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint, device)
     cls = ensure_from_record(state, f"checkpoint {checkpoint}"

@@ -23,7 +23,7 @@ Update order: critic, actor (every `actor_update_freq` steps), autoencoder, targ
 actor and then encodes the observation again for the actor; here the actor reads the
 encoder as it was at the start of the update, so one pass of the online encoder over the
 batch's unique frames serves every loss (the release's separate passes are kept as
-`alda bench`'s reference computation, alda/bench.py).
+`alda bench`'s reference computation, alda/perf/bench.py).
 """
 
 from __future__ import annotations
@@ -51,13 +51,13 @@ CONV_LAYER_NAMES = (*(f"encoder.convs.{3 * i}" for i in range(4)),
 @dataclass
 class AutoencoderSACConfig(SACConfig):
     # Dropped settings and the value under which old runs and checkpoints still load: the
-    # whole-network channels-last switch (measured slower, alda/fastpath.py), and the
+    # whole-network channels-last switch (measured slower, alda/perf/fastpath.py), and the
     # separate encoder passes, now `alda bench`'s reference computation only.
     removed_keys: ClassVar[dict[str, Any]] = {"channels_last": False,
                                               "reuse_encoder_pass": True}
     removed_reasons: ClassVar[dict[str, str]] = {
         "reuse_encoder_pass": "the release's separate encoder passes are alda bench's "
-                              "reference computation only (alda/bench.py)"}
+                              "reference computation only (alda/perf/bench.py)"}
 
     num_latents: int = option(12, "continuous latents per frame (the encoder's width)")
     encoder_lr: float = option(1e-3, "AdamW learning rate of the encoder and decoder")

@@ -14,8 +14,8 @@ from torch import nn
 
 from alda.config import SpeedConfig
 from alda.errors import AldaError
-from alda.fastpath import FastPath
 from alda.networks import conv_layers, run_in_channels_last
+from alda.perf.fastpath import FastPath
 from alda.replay import ReplayBuffer
 
 

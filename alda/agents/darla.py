@@ -311,7 +311,7 @@ def stage_one_dae_updates(config: DARLAConfig, seed_steps: int) -> int:
 
 def stage_one_model(path: str) -> dict[str, torch.Tensor]:
     """The beta-VAE weights of a DARLA checkpoint (stage 1 done), for `vae_from`."""
-    from alda.checkpoint import load_checkpoint
+    from alda.run.checkpoint_files import load_checkpoint
 
     state = load_checkpoint(path)
     if state.get("agent_name") != "darla":

@@ -51,7 +51,7 @@ def suite_frames(
 
 def save_grid(images: dict[str, list[np.ndarray]], out: str | Path, title: str = "") -> Path:
     """Write the rows as a labelled PNG."""
-    from alda.plots import pyplot
+    from alda.report.curves import pyplot
 
     plt = pyplot()
 

@@ -31,7 +31,7 @@ periodic checkpoint). A signal to one run's own process stops only that run, and
 driver resumes it (a preempted worker).
 
 On a cluster: a lost node's runs are resubmitted and resume elsewhere once their leases'
-heartbeats are stale (alda/lease.py: 120 s, ALDA_LEASE_TIMEOUT_S); a second driver of the
+heartbeats are stale (alda/run/lease.py: 120 s, ALDA_LEASE_TIMEOUT_S); a second driver of the
 same runs on one root is refused, naming the first (`ROOT/.leases/driver.<host>.<pid>.json`,
 hold_root; drivers of disjoint --only parts share a root); a full disk under the root
 stops the sweep with one line naming the filesystem (the runs keep their last whole
@@ -67,14 +67,14 @@ import yaml
 from alda.agents import import_agent_modules
 from alda.config import MAX_STEPS, dump_yaml, load_yaml, yaml_problem
 from alda.errors import AldaError, quoted, shorten
-from alda.lease import Lease, LeaseWriteError, describe_holder
-from alda.rundir import (
+from alda.run.directory import (
     COMMAND_ENV,
     RUN_LOCK,
     flatten,
     normalized_config,
     resume_overridable,
 )
+from alda.run.lease import Lease, LeaseWriteError, describe_holder
 
 SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings",
               "agent_settings", "resources", "budget", "max_retries", "imports")
@@ -415,7 +415,7 @@ def _validate_runs(runs: list[RunSpec],
     task, and refuse two grid points of one config or of one directory name."""
     from alda.config import to_dict
     from alda.envs.dmc import parse_task
-    from alda.train import make_config
+    from alda.run.loop import make_config
 
     points = points or [{} for _ in runs]
     tasks = set()
@@ -462,7 +462,7 @@ def config_differences(recorded: dict[str, Any], expected: dict[str, Any]
                        ) -> list[tuple[str, Any, Any]]:
     """(key, recorded value, grid point's value) for each config key where a run's
     config.yaml differs from its grid point's config, leaving out the keys a resume may
-    change (alda.rundir.resume_overridable, what `alda train --resume` accepts:
+    change (alda.run.directory.resume_overridable, what `alda train --resume` accepts:
     RESUME_OVERRIDABLE such as train.steps, train.threads and train.device, and the agent's
     learning rates). A key one side lacks has the value ABSENT there."""
     # Both in one layout with every default filled in: a run of an older layout (its speed
@@ -626,8 +626,8 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     retries)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from alda.config import to_dict
-    from alda.runtime import tune_allocator
-    from alda.train import Trainer, make_config, resume_config
+    from alda.perf.runtime import tune_allocator
+    from alda.run.loop import Trainer, make_config, resume_config
 
     tune_allocator()
     import_agent_modules(spec.get("imports", []))  # this worker may be on another node
@@ -706,7 +706,7 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
 class _RunLog:
     """A run's console log (`ROOT/.logs/<run>.log`, appended to) that a full disk does not
     end: what cannot be written is dropped, so the run reaches its own writes, whose
-    failure keeps its last checkpoint and says so (alda/checkpointing.py)."""
+    failure keeps its last checkpoint and says so (alda/run/checkpoints.py)."""
 
     def __init__(self, path: Path) -> None:
         self.file = open(path, "a", buffering=1)  # closed by __exit__
@@ -971,7 +971,7 @@ class _Driver:
     def stopping_on_signals(self) -> Iterator[None]:
         """While inside: the first SIGTERM or SIGINT asks the runs to stop (`stop`), a
         second one stops at once (KeyboardInterrupt; Ray's shutdown ends the workers)."""
-        from alda.checkpointing import handling_stop_signals
+        from alda.run.checkpoints import handling_stop_signals
 
         def on_signal(signum: int, _frame: Any) -> None:
             if self.stopping:
@@ -1180,7 +1180,7 @@ class _Driver:
 def _sweep_report(root: Path, done: list[Path]) -> str:
     """Write ROOT/report over the done runs and print where; returns what the summary line
     adds (how many runs the report holds, or that there is none)."""
-    from alda.report import report as write_report
+    from alda.report.build import report as write_report
 
     try:
         result = write_report([str(p) for p in done], root / "report")

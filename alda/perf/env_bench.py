@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from alda.envs.suites import SUITES, check_suite, make_env
-from alda.runtime import cpu_model
+from alda.perf.runtime import cpu_model
 
 
 def bench(

@@ -22,8 +22,8 @@ from alda.agents import agent_class, make, worker_imports
 from alda.agents.sac_alda import SACALDA, Latents
 from alda.config import SpeedConfig, build_dataclass
 from alda.networks import conv_layers, run_in_channels_last
+from alda.perf.runtime import cpu_model
 from alda.replay import Batch, ReplayBuffer
-from alda.runtime import cpu_model
 
 OBS = (9, 64, 64)
 
@@ -95,7 +95,7 @@ def sequence_shape(agent_name: str) -> tuple[int, int] | None:
 def bf16_timed(bf16: str, device: torch.device) -> tuple[bool, str]:
     """Whether to time bf16 (`--bf16 auto|on|off`; auto: only where the hardware computes
     it natively, as speed.precision=auto decides), and why."""
-    from alda.fastpath import resolve_precision
+    from alda.perf.fastpath import resolve_precision
 
     if bf16 in ("on", "off"):
         return bf16 == "on", f"--bf16 {bf16}"
@@ -181,7 +181,7 @@ def _child_main(conn: Any, cfg: dict[str, Any], batches: list, action_dim: int,
     interleaved with the others while the parent waits. `agent_modules`: what the parent
     imported to know the agent (alda.agents.worker_imports)."""
     from alda.agents import ensure_registered
-    from alda.runtime import allocator_state
+    from alda.perf.runtime import allocator_state
 
     ensure_registered(agent_name, agent_modules)
     dev = torch.device(device)
@@ -201,7 +201,7 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
     without) each per round, so a slow spell of a shared machine hits them all alike and
     the ratios between them stay meaningful. `default_allocator` variants each run in a
     spawned process with the platform's default allocator settings (this process may
-    have tuned its own, see alda/runtime.py), interleaved the same way."""
+    have tuned its own, see alda/perf/runtime.py), interleaved the same way."""
     import multiprocessing as mp
 
     shape = sequence_shape(agent_name)
@@ -399,7 +399,7 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     bf16_compile_default), without the release-like and default-allocator baselines,
     and skip the environment timing (scripts/bench_agents.py's table)."""
     from alda.errors import AldaError
-    from alda.runtime import allocator_state, tune_allocator
+    from alda.perf.runtime import allocator_state, tune_allocator
 
     if tune and agent_name != "alda":
         raise AldaError("--tune-layers tunes ALDA's encoder/decoder layers; drop it for "

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from alda.report import (
+from alda.report.build import (
     HOLM_LEVEL,
     Run,
     centre_name,

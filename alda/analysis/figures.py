@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from alda.plots import pyplot
+from alda.report.curves import pyplot
 
 
 def _hwc(image: np.ndarray) -> np.ndarray:

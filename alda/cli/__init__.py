@@ -19,7 +19,7 @@ from alda.errors import AldaError
 
 
 def _train(args: argparse.Namespace) -> int:
-    from alda.train import Trainer, make_config, resume_config
+    from alda.run.loop import Trainer, make_config, resume_config
 
     if args.help_config:
         from alda.agents import agent_class
@@ -83,7 +83,7 @@ def _agent_line(checkpoint: str, loaded) -> str:
     path = Path(checkpoint)
     run = path.parent.parent
     if path.parent.name == "checkpoints" and (run / "config.yaml").is_file():
-        from alda.rundir import read_run_config
+        from alda.run.directory import read_run_config
 
         try:
             run_agent = read_run_config(run).get("agent_name")
@@ -103,7 +103,7 @@ def _eval(args: argparse.Namespace) -> int:
 
     from alda.envs import check_suite
     from alda.evaluate import evaluate_suite
-    from alda.logger import check_output
+    from alda.run.logs import check_output
 
     check_suite(args.suite)
     if args.episodes is not None and args.episodes < 1:
@@ -129,10 +129,10 @@ def _eval(args: argparse.Namespace) -> int:
 def _analyze(args: argparse.Namespace) -> int:
     import json
 
-    from alda.analysis import analyze
+    from alda.analysis.analyze import analyze
     from alda.envs import check_suite
     from alda.evaluate import make_suite_env
-    from alda.logger import check_output
+    from alda.run.logs import check_output
 
     if args.frames < 1:
         raise AldaError(f"--frames must be >= 1 (frames of the policy to score; default "
@@ -162,7 +162,7 @@ def _analyze(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from alda.plots import (
+    from alda.report.curves import (
         comparison_colours,
         eval_points,
         plot_comparison,
@@ -174,7 +174,7 @@ def _compare(args: argparse.Namespace) -> int:
     labels = args.labels.split(",") if args.labels else [Path(r).name for r in args.runs]
     if len(labels) != len(args.runs):
         raise AldaError(f"--labels has {len(labels)} names for {len(args.runs)} runs")
-    from alda.report import check_one_task, load_run
+    from alda.report.build import check_one_task, load_run
 
     runs = {}
     for label, run in zip(labels, args.runs):
@@ -208,7 +208,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from alda.sweep import preflight, run_sweep
+    from alda.sweep.driver import preflight, run_sweep
 
     if args.check:  # what the sweep checks before it starts, this machine's resources too
         sweep = preflight(args.sweep_file, args.out, args.address, args.refresh,
@@ -225,8 +225,8 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from alda.logger import check_output
-    from alda.report import find_runs, load_run, parse_reference, report
+    from alda.report.build import find_runs, load_run, parse_reference, report
+    from alda.run.logs import check_output
 
     by = [k for k in (args.by or "").split(",") if k]
     if args.reps < 1:
@@ -262,7 +262,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from alda.bench import main as bench_main
+    from alda.perf.bench import main as bench_main
 
     return bench_main(args)
 
@@ -424,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep_parser(sub)
     _add_bench_parser(sub)
 
-    from alda.envs.cli import add_envs_parser
+    from alda.cli.envs import add_envs_parser
 
     add_envs_parser(sub)
     return parser
@@ -446,10 +446,10 @@ def main(argv: list[str] | None = None) -> int:
         args.overrides = [*args.overrides, *extra]
     elif extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    from alda.runtime import tune_allocator
+    from alda.perf.runtime import tune_allocator
 
     try:
-        tune_allocator()  # keeps freed activations in the process (see alda/runtime.py)
+        tune_allocator()  # keeps freed activations in the process (see alda/perf/runtime.py)
         if getattr(args, "imports", None):
             from alda.agents import import_agent_modules
 

@@ -1,6 +1,6 @@
 """Looking inside the learned representation (paper, section 5 and appendix), with
 numbers where the paper has pictures: reconstructions, codebook usage, latent traversals;
-disentanglement metrics (MIG, DCI, SAP: alda/disentanglement.py) of the latents against
+disentanglement metrics (MIG, DCI, SAP: alda/analysis/disentanglement.py) of the latents against
 the simulator's state; the association at work under visual shifts (the same trajectory
 replayed in each shifted suite); latent trajectories beside the state over an episode; a
 probe of how much of the state (velocities included) can be read from what the critic
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from alda.agents.base import Agent
-from alda.disentanglement import METRICS
+from alda.analysis.disentanglement import METRICS
 from alda.errors import AldaError
 from alda.latent import AssociativeLatent
 
@@ -408,7 +408,7 @@ def _reconstructions(agent: Agent, data: dict[str, Any], read: str, title: str, 
                      summary: dict[str, Any]) -> list[str]:
     """reconstructions.png (8 frames beside what their latents decode to) and the PSNR of
     every frame's reconstruction (`psnr_db`)."""
-    from alda import analysis_figures as figures
+    from alda.analysis.analyze import figures as figures
 
     idx = np.linspace(0, len(data["images"]) - 1, 8).astype(int)
     decoded = decode(agent, data[read])  # once: the figure shows 8 of them
@@ -424,7 +424,7 @@ def _state_correlation(data: dict[str, Any], read: str, title: str, out: Path,
                        summary: dict[str, Any]) -> list[str]:
     """state_correlation.csv/.png: the Pearson correlation of each latent with each state
     variable; adds each latent's largest |correlation| and the encoder's output range."""
-    from alda import analysis_figures as figures
+    from alda.analysis.analyze import figures as figures
 
     names, s = data["state_names"], data["states"]
     zc, sc = data[read] - data[read].mean(0), s - s.mean(0)
@@ -484,7 +484,7 @@ def _state_probe_part(data: dict[str, Any], out: Path, summary: dict[str, Any]) 
 def _trajectories(env: Any, data: dict[str, Any], read: str, title: str,
                   out: Path) -> list[str]:
     """latent_trajectories.png: the latents beside the state over the first episode."""
-    from alda import analysis_figures as figures
+    from alda.analysis.analyze import figures as figures
 
     first = data["episodes"] == 0
     repeat = int(getattr(getattr(env, "unwrapped", env), "action_repeat", 1))
@@ -514,10 +514,10 @@ def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.n
                            names: list[str], episodes: np.ndarray, read: str, at: str,
                            out: Path, summary: dict[str, Any], seed: int) -> list[str]:
     """MIG, DCI and SAP of each suite's latents against the physical factors of the
-    frames they show (one per degree of freedom, alda.disentanglement.physical_factors),
+    frames they show (one per degree of freedom, alda.analysis.disentanglement.physical_factors),
     for the encoder's output and, where there is one, the latent model's."""
-    from alda import analysis_figures as figures
-    from alda.disentanglement import evaluate, physical_factors
+    from alda.analysis.analyze import figures as figures
+    from alda.analysis.disentanglement import evaluate, physical_factors
 
     factor_names, factors = physical_factors(names, states, episodes)
     kinds = [("encoder_output", "z")] + ([("latent_model", "z_d")] if read == "z_d" else [])
@@ -556,7 +556,7 @@ def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.n
 def _association_parts(agent: Agent, data: dict[str, Any], views: dict[str, dict], suite: str,
                        at: str, out: Path, summary: dict[str, Any]) -> list[str]:
     """Codebook usage, traversals and the association at work in each suite."""
-    from alda import analysis_figures as figures
+    from alda.analysis.analyze import figures as figures
 
     files = []
     codebook = agent.latent_model().codebook.detach().float().cpu().numpy()
@@ -617,7 +617,7 @@ def _critic_figures(agent: Agent, data: dict[str, np.ndarray], out: Path,
                     summary: dict[str, Any], title: str) -> list[str]:
     """The critic: its values against the returns that followed, and over an action
     sweep (q_values.csv/png); adds its numbers to `summary`."""
-    from alda.plots import pyplot
+    from alda.report.curves import pyplot
 
     plt = pyplot()
 

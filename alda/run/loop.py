@@ -9,9 +9,9 @@ replays exactly the episodes the uninterrupted run would have seen.
 
 The pieces, each on its own: `Schedule` (what happens at which step), `TrainState`
 (everything a checkpoint must hold to continue exactly), `TrainLog` (the metrics window,
-train.csv, TensorBoard, the progress line), alda/rundir.py (the run directory),
-alda/checkpointing.py (writing checkpoints, resuming, stopping on a signal),
-alda/divergence.py (the non-finite guard), alda/runtime.py's `configure_process`
+train.csv, TensorBoard, the progress line), alda/run/directory.py (the run directory),
+alda/run/checkpoints.py (writing checkpoints, resuming, stopping on a signal),
+alda/run/divergence.py (the non-finite guard), alda/perf/runtime.py's `configure_process`
 (threads, determinism, seed), and `Trainer`, whose `_loop` reads collect -> update ->
 log -> checkpoint, with evaluations on their schedule.
 """
@@ -32,10 +32,8 @@ import torch
 
 from alda.agents import agent_class, agent_origin, config_classes, make
 from alda.agents.base import Agent
-from alda.checkpointing import RunCheckpoints
 from alda.config import Config, replay_capacity
 from alda.config import make_config as _make_config
-from alda.divergence import DivergenceError, check_metrics
 from alda.envs import SUITES
 from alda.errors import AldaError
 from alda.evaluate import (
@@ -46,11 +44,12 @@ from alda.evaluate import (
     summarize,
     summary_table,
 )
-from alda.fastpath import resolve_precision
-from alda.logger import CSVLog, Progress, TensorBoard, format_duration
-from alda.plots import plot_curves
+from alda.perf.fastpath import resolve_precision
+from alda.perf.runtime import allocator_state, configure_process, thread_policy
 from alda.replay import ReplayBuffer
-from alda.rundir import (
+from alda.report.curves import plot_curves
+from alda.run.checkpoints import RunCheckpoints
+from alda.run.directory import (
     config_from_run,
     lock_run_dir,
     normalized_config,
@@ -58,7 +57,8 @@ from alda.rundir import (
     require_run_dir,
     write_metadata,
 )
-from alda.runtime import allocator_state, configure_process, thread_policy
+from alda.run.divergence import DivergenceError, check_metrics
+from alda.run.logs import CSVLog, Progress, TensorBoard, format_duration
 
 
 def make_config(preset: str | None = "cpu", overrides: list[str] | None = None) -> Config:
@@ -68,7 +68,7 @@ def make_config(preset: str | None = "cpu", overrides: list[str] | None = None) 
 
 
 def resume_config(run_dir: Path, overrides: list[str] | None = None) -> Config:
-    """The run's own config with the overrides a resume allows (alda/rundir.py)."""
+    """The run's own config with the overrides a resume allows (alda/run/directory.py)."""
     from alda.config import validate
 
     return config_from_run(run_dir, overrides, validate=lambda c: validate(c, SUITES))
@@ -84,7 +84,7 @@ def resolve_device(name: str) -> torch.device:
 
 def run_precision(cfg: Config, agent: Agent, device: torch.device) -> tuple[str, str]:
     """(fp32 or bf16, why) of the run's conv stacks: `speed.precision` resolved on
-    `device` (alda/fastpath.py), fp32 for an agent that runs none through the fast path."""
+    `device` (alda/perf/fastpath.py), fp32 for an agent that runs none through the fast path."""
     if not agent.conv_stacks:
         return "fp32", f"{cfg.agent_name} runs no conv stack through the fast path"
     return resolve_precision(cfg.speed.precision, device)
@@ -98,7 +98,7 @@ def analyze_last_step(agent: Agent, env: Any, evaluator: Evaluator, cfg: Config,
                       run_dir: Path, step: int, quiet: bool) -> list[str]:
     """What `alda analyze` writes, for the agent as the run ends, into analysis/:
     on the training suite, with the evaluation suites as the shifted views."""
-    from alda.analysis import analyze, has_latents
+    from alda.analysis.analyze import analyze, has_latents
 
     if not has_latents(agent):
         if not quiet:
@@ -308,7 +308,8 @@ class TrainLog:
 class Trainer:
     """One run, by the protocol: collect (random actions for `seed_steps`, then the agent's),
     update (the pre-training phase once, then one update per step), evaluate, log,
-    checkpoint. Checkpoints, resume and stop signals: `self.checkpoints` (alda/checkpointing.py)."""
+    checkpoint. Checkpoints, resume and stop signals: `self.checkpoints`
+    (alda/run/checkpoints.py)."""
 
     def __init__(self, cfg: Config, run_dir: str | Path, resume: bool = False,
                  force: bool = False, quiet: bool = False):

@@ -3,7 +3,7 @@
 Runs are grouped by task and agent (and any config keys given with `--by`). Everything it
 writes is computed from the run directories alone (and the levels given with --reference):
 
-- <task>.png, per task, laid out like the paper's main figure (alda/report_figures.py): a
+- <task>.png, per task, laid out like the paper's main figure (alda/report/figures.py): a
   panel per evaluation suite, the paper's first (train, color_hard, distracting_cs), for
   each agent the centre over its runs at each environment step every run evaluated (agent
   step x action repeat, so runs of different action repeats line up; agent steps on a
@@ -11,14 +11,14 @@ writes is computed from the run directories alone (and the levels given with --r
 - finals.png: each run's final return per suite, each agent's centre and interval beside
   them, and the reference levels; with --versus, forest.png: the difference from each
   agent with its interval, Holm-separated points filled;
-- overview.csv and report.md's overview (alda/report_tables.py): each agent's final return
+- overview.csv and report.md's overview (alda/report/tables.py): each agent's final return
   per suite with its interval and n, and the random policy, the untrained agent and the
   --reference levels beside them; retention.csv: each run's shifted-suite return over its
   train return, and its interval over runs;
 - final_returns.csv, versus.csv (with p-values, Holm-adjusted over the family of every
   --versus comparison), disentanglement.csv, and report.md holding every table.
 
-Each agent has one colour in every figure (alda.plots.agent_colours). The figures and the
+Each agent has one colour in every figure (alda.report.curves.agent_colours). The figures and the
 overview draw and give intervals cut at the task's return range ([0, 1000]), report.md
 naming each cut (final_returns.csv and overview.csv keep the uncut bounds).
 
@@ -85,8 +85,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from alda.analysis.disentanglement import METRICS
 from alda.config import load_yaml, yaml_problem
-from alda.disentanglement import METRICS
 from alda.errors import AldaError
 
 CONFIDENCE = 0.95
@@ -356,7 +356,7 @@ def run_identity(path: Path, config: dict[str, Any], task: str, seed: int,
     trained on further)."""
     import hashlib
 
-    from alda.rundir import read_metadata
+    from alda.run.directory import read_metadata
 
     who = (task, str(config.get("agent_name", "alda")), seed)
     out: list[tuple[Any, ...]] = []
@@ -790,10 +790,10 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
     (when any run has one) and DIR/report.md; return the tables. `references` (label ->
     return) are drawn as lines and listed in report.md. `runs` counts the runs the tables
     hold (`loaded` every run directory read). With `html`, also DIR/index.html and a page
-    per run (alda/report_html.py; `html` in the result: index.html's path)."""
-    from alda.plots import agent_colours
-    from alda.report_figures import default_highlight, plot_finals, plot_forest, plot_task
-    from alda.report_tables import (
+    per run (alda/report/html.py; `html` in the result: index.html's path)."""
+    from alda.report.curves import agent_colours
+    from alda.report.figures import default_highlight, plot_finals, plot_forest, plot_task
+    from alda.report.tables import (
         cut_lines,
         overview_table,
         retention_table,
@@ -851,7 +851,7 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
     write_text(out / "report.md", "\n".join(lines))
     page = None
     if html:
-        from alda.report_html import write_html
+        from alda.report.html import write_html
 
         page = str(write_html(out, runs, groups, lines, colours, highlight))
     return {"runs": len(counted), "loaded": len(runs), "figures": [str(p) for p in figures],
@@ -866,8 +866,8 @@ def _headline_lines(groups: dict[str, dict[str, list[Run]]], overview: list[dict
     """report.md's headline: per task the overview table (with finals.png) and the
     retention table; with `versus` the rule for reading its comparisons together and
     forest.png; the note of intervals cut at the return range."""
-    from alda.report_figures import display_order
-    from alda.report_tables import holm_lines, overview_lines, retention_lines
+    from alda.report.figures import display_order
+    from alda.report.tables import holm_lines, overview_lines, retention_lines
 
     lines = ["## Headline", ""]
     for task, agents in groups.items():

@@ -5,7 +5,7 @@ forest.png).
 
 Every figure shares one layout and one language: a grid of panels at most three wide, one
 per suite in the paper's order (train, color_hard, distracting_cs, then the others), the
-legend outside the panels, each agent in its one colour (`alda.plots.agent_colours`, the
+legend outside the panels, each agent in its one colour (`alda.report.curves.agent_colours`, the
 palette each run's curves.png uses too), the highlighted agent (the --versus one, else
 ALDA) drawn thicker and on top, the x axis of curves in simulator steps with the agent
 steps on a second axis, and intervals cut at the task's return range ([0, 1000])."""
@@ -20,15 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from alda.plots import (
-    RANDOM_COLOUR,
-    REFERENCE_COLOUR,
-    UNTRAINED_COLOUR,
-    agent_colours,
-    pyplot,
-    steps_axis,
-)
-from alda.report import (
+from alda.report.build import (
     Run,
     centre_name,
     curve,
@@ -38,6 +30,14 @@ from alda.report import (
     return_range,
     suites_of,
     write_atomic,
+)
+from alda.report.curves import (
+    RANDOM_COLOUR,
+    REFERENCE_COLOUR,
+    UNTRAINED_COLOUR,
+    agent_colours,
+    pyplot,
+    steps_axis,
 )
 
 COLUMNS = 3  # panels a row at most: readable at page width

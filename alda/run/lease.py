@@ -4,7 +4,7 @@ A lease is a small JSON file (host, pid, start time, a token, a heartbeat that a
 refreshes). It is stale when its process is gone (same host) or its heartbeat is older
 than LEASE_TIMEOUT_S (any host, for filesystems shared between machines). The sweep
 leases each grid point (`ROOT/.leases/NAME.json`) and every run holds its run
-directory's lock (`RUN/run.lock`, alda/rundir.py), so two processes never write one run.
+directory's lock (`RUN/run.lock`, alda/run/directory.py), so two processes never write one run.
 """
 
 from __future__ import annotations

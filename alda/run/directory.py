@@ -34,8 +34,8 @@ from alda.config import (
     to_dict,
 )
 from alda.errors import AldaError, resume_command, shorten
-from alda.lease import Lease, LeaseWriteError, describe_holder
-from alda.runtime import cpu_model
+from alda.perf.runtime import cpu_model
+from alda.run.lease import Lease, LeaseWriteError, describe_holder
 
 # Keys that may change when a run is resumed: they extend or re-schedule the run without
 # changing what has been computed so far.
@@ -190,7 +190,7 @@ def read_metadata(run_dir: Path) -> dict[str, Any]:
 def check_disk(run_dir: Path, replay_bytes: int, model_bytes: int, keep_checkpoints: int,
                save_buffer: bool, interval_bytes: int = 0) -> None:
     """Refuse to start a run whose checkpoints would not fit on the disk. The replay is
-    on disk once (its chunks are shared by the checkpoints, alda/replay_store.py), plus
+    on disk once (its chunks are shared by the checkpoints, alda/run/replay_chunks.py), plus
     what the kept checkpoints still list of positions a full buffer has overwritten: up
     to one checkpoint interval (`interval_bytes`) each."""
     copies = keep_checkpoints + 1  # a new one is written before old ones go

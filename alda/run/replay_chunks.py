@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from alda.checkpoint import atomic_write_bytes, fsync_dir
 from alda.errors import AldaError
-from alda.faults import failpoint
 from alda.replay import ReplayBuffer
+from alda.run.checkpoint_files import atomic_write_bytes, fsync_dir
+from alda.run.failpoints import failpoint
 
 FORMAT = "alda-replay-v1"
 # What a chunk holds per position, in file order.

@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from alda.errors import AldaError
-from alda.faults import failpoint
+from alda.run.failpoints import failpoint
 
 FORMAT = "alda-checkpoint-v1"
 WRITTEN = "written.json"  # in checkpoints/: the checkpoints the run wrote, oldest first

@@ -1,11 +1,11 @@
 """A run's checkpoints: what one holds, how it is written with the replay, how a run
 resumes from the newest good one, and how a stop signal ends a run with one (the
 protocol's "checkpoint" and "resume", docs/reliability.md). The files themselves (atomic
-writes, checksums, which ones are kept) are alda/checkpoint.py's.
+writes, checksums, which ones are kept) are alda/run/checkpoint_files.py's.
 
 A checkpoint holds the networks, the optimisers, the random generators, the loop's
 `TrainState` and, when `train.save_buffer`, a manifest of the replay's chunks
-(alda/replay_store.py). The resume is exact: at an episode end, inside an episode (its
+(alda/run/replay_chunks.py). The resume is exact: at an episode end, inside an episode (its
 actions are replayed from its seeded reset and the simulator state checked bit for bit)
 and inside the pre-training phase (the phase goes on at its next update, with the action
 of the step it runs in).
@@ -26,15 +26,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from alda import rng
 from alda.agents import agent_origin, ensure_from_record
-from alda.checkpoint import CheckpointDir
 from alda.config import to_dict
-from alda.divergence import check_parameters
 from alda.errors import AldaError, resume_command
-from alda.logger import CSVLog, DamagedRow
-from alda.replay_store import ReplayStore, read_manifest, write_manifest
-from alda.rundir import (
+from alda.run import rng
+from alda.run.checkpoint_files import CheckpointDir
+from alda.run.directory import (
     changed_keys,
     check_disk,
     normalized_config,
@@ -42,9 +39,12 @@ from alda.rundir import (
     record_resume,
     resume_overridable,
 )
+from alda.run.divergence import check_parameters
+from alda.run.logs import CSVLog, DamagedRow
+from alda.run.replay_chunks import ReplayStore, read_manifest, write_manifest
 
 if TYPE_CHECKING:
-    from alda.train import Trainer, TrainLog
+    from alda.run.loop import Trainer, TrainLog
 
 LOGS = ("train.csv", "eval.csv", "pretrain.csv")  # what a resume truncates to its step
 
@@ -65,7 +65,7 @@ def _describe_step(d: DamagedRow) -> str:
 
 def _kept(name: str, d: DamagedRow, saved: dict[str, Any]) -> bool:
     """Whether a resume from `saved` keeps the damaged row `d` of log `name` as written
-    (TrainLog.truncate_after, alda/train.py): the checkpoint holds its step. A row whose
+    (TrainLog.truncate_after, alda/run/loop.py): the checkpoint holds its step. A row whose
     step is not whole is taken at the earliest step it can have."""
     last = int(saved["step"])
     step = d.step()
@@ -162,7 +162,7 @@ class RunCheckpoints:
 
     def check_disk(self) -> None:
         """Before a new run: room for its replay and its kept checkpoints, or AldaError
-        saying how much is missing (alda/rundir.py)."""
+        saying how much is missing (alda/run/directory.py)."""
         tr, t = self.trainer, self.trainer.cfg.train
         model_bytes = sum(p.numel() * 4 for p in tr.agent.parameters()) * 3  # + Adam
         interval = min(t.checkpoint_every + tr.env.max_agent_steps, tr.replay.capacity)
@@ -292,7 +292,7 @@ class RunCheckpoints:
                                 "checkpoint writes that row again")
 
         # Read onto the CPU whatever device wrote it; the agent copies each tensor into its
-        # parameter's device (alda/rng.py).
+        # parameter's device (alda/run/rng.py).
         found = self.files.latest_good("cpu", check=check)
         if found is None and after_damage:
             path, saved, needed = after_damage[0]

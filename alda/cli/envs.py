@@ -32,7 +32,7 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from alda.envs.bench import bench, format_table
+    from alda.perf.env_bench import bench, format_table
 
     report = bench(
         task=args.task, suites=_suite_list(args.suites), steps=args.steps, rounds=args.rounds,

@@ -333,7 +333,7 @@ def markdown_html(lines: Sequence[str], out: Path) -> tuple[str, list[tuple[int,
 
 
 def _copy(src: Path, dest: Path) -> None:
-    from alda.report import write_atomic
+    from alda.report.build import write_atomic
 
     dest.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(dest, lambda tmp: shutil.copyfile(src, tmp))
@@ -430,7 +430,7 @@ def _compare(groups: dict[str, dict[str, list[Any]]], slugs: dict[str, str],
              highlight: str | None) -> tuple[str, list[str]]:
     """The side-by-side view: per task and figure kind a grid, a column per agent that has
     the kind, a row per run (in seed order); and the kinds, for the selector."""
-    from alda.report_figures import display_order
+    from alda.report.figures import display_order
 
     order = [k for k, _, _ in RUN_FIGURES]
     kinds = sorted({k for fs in figures.values() for k, _, _ in fs},
@@ -477,7 +477,7 @@ def write_html(out: Path, runs: Sequence[Any], groups: dict[str, dict[str, list[
                ) -> Path:
     """OUT/index.html (report.md's `lines`, the compare view, the runs) and a page per run,
     OUT/runs/<run>/index.html, with its figures copied beside it; returns index.html."""
-    from alda.report import write_text
+    from alda.report.build import write_text
 
     out = Path(out)
     taken: set[str] = set()

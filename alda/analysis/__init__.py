@@ -1,0 +1,2 @@
+"""Looking inside a trained representation: `alda analyze`, its disentanglement metrics
+and figures."""

@@ -1,0 +1,1 @@
+"""`alda sweep`: a grid of runs as Ray tasks, on one machine or a cluster."""
