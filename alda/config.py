@@ -11,6 +11,7 @@ import dataclasses
 import difflib
 import math
 import os
+import sys
 import types
 import typing
 from dataclasses import dataclass, field
@@ -184,7 +185,10 @@ class Config:
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
-    agent: dict[str, Any] = field(default_factory=dict)  # validated by the agent's config class
+    # The agent's config dataclass once resolved (make_config, load_agent); the section as
+    # a mapping where it was only read (a run's config.yaml, which `make` or
+    # `agent_config` builds once).
+    agent: Any = field(default_factory=dict)
 
     @staticmethod
     def upgrade(values: dict[str, Any]) -> dict[str, Any]:
@@ -233,6 +237,8 @@ def describe(cls: type, prefix: str) -> list[str]:
 
 
 def _type_name(tp: Any) -> str:
+    if tp is Any:  # Config.agent, read as a mapping
+        return "dict"
     origin = typing.get_origin(tp)
     if origin is Literal:
         return " | ".join(repr(a) for a in typing.get_args(tp))
@@ -290,6 +296,11 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     elif tp is dict or typing.get_origin(tp) is dict:
         if isinstance(value, dict):
             return dict(value)
+    elif tp is Any:  # Config.agent: the section as read, or the agent's config dataclass
+        if isinstance(value, dict):
+            return dict(value)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            return value
     raise AldaError(f"{key}: expected {_type_name(tp)}, got {quoted(value)}")
 
 
@@ -304,8 +315,16 @@ def build_dataclass(cls: type, values: dict[str, Any], prefix: str = "") -> Any:
     # Keys a class has dropped, with the value that changed nothing: old run directories
     # and checkpoints that hold that value still load; any other value is refused.
     removed: dict[str, Any] = getattr(cls, "removed_keys", {})
+    # Keys that did nothing whatever their value: a file that holds one (a run's
+    # config.yaml, a checkpoint, a --config file) loads with a note; make_config refuses
+    # one on the command line (`refuse_dead_override`).
+    dead: dict[str, str] = getattr(cls, "dead_keys", {})
     for key, value in values.items():
         full = f"{prefix}.{key}" if prefix else key
+        if key in dead and key not in names:
+            note(f"{full}={shorten(quoted(value), 60)} is ignored (no longer a key): "
+                 f"{dead[key]}")
+            continue
         if key in removed and key not in names:
             if value == removed[key]:
                 continue
@@ -314,10 +333,7 @@ def build_dataclass(cls: type, values: dict[str, Any], prefix: str = "") -> Any:
                             "config "
                             f"can only be used with {full}={removed[key]!r}")
         if key not in names:
-            close = difflib.get_close_matches(key, names, n=1)
-            hint = f" (did you mean {prefix + '.' if prefix else ''}{close[0]}?)" if close else ""
-            raise AldaError(f"unknown config key {quoted(full)}{hint}; valid keys under "
-                            f"{prefix or 'the top level'}: {', '.join(names)}")
+            raise unknown_key(key, names, prefix)
         kwargs[key] = _coerce(value, hints[key], full)
         _check_number(full, kwargs[key])
     obj = cls(**kwargs)
@@ -327,6 +343,35 @@ def build_dataclass(cls: type, values: dict[str, Any], prefix: str = "") -> Any:
         except ValueError as exc:
             raise AldaError(str(exc)) from None
     return obj
+
+
+def unknown_key(key: str, names: list[str], prefix: str = "") -> AldaError:
+    """The error for a key that is not among `names` (the keys under `prefix`), with the
+    closest valid name."""
+    full = f"{prefix}.{key}" if prefix else key
+    close = difflib.get_close_matches(key, names, n=1)
+    hint = f" (did you mean {prefix + '.' if prefix else ''}{close[0]}?)" if close else ""
+    return AldaError(f"unknown config key {quoted(full)}{hint}; valid keys under "
+                     f"{prefix or 'the top level'}: {', '.join(names)}")
+
+
+_NOTED: set[str] = set()
+
+
+def note(text: str) -> None:
+    """`alda: note: TEXT` on stderr, once per process (a config is built more than once
+    on the way to a run: validated, compared with its checkpoint, built into the agent)."""
+    if text not in _NOTED:
+        _NOTED.add(text)
+        print(f"alda: note: {text}", file=sys.stderr, flush=True)
+
+
+def agent_config(cls: type, section: Any) -> Any:
+    """Agent config dataclass `cls` from an agent section: built from a mapping (its keys
+    and values checked, None: the defaults), or the dataclass itself, passed through."""
+    if section is None or isinstance(section, dict):
+        return build_dataclass(cls, section or {}, prefix="agent")
+    return section
 
 
 def _check_number(key: str, value: Any) -> None:
@@ -346,11 +391,90 @@ def to_dict(cfg: Any) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------- presets, overrides
+#
+# A preset that names a task preset (`task_preset: walker_walk`) is composed when it is
+# loaded, so that each value is written once: the task's environment and protocol
+# (alda/configs/tasks/), the method keys of whichever agent the config ends up with
+# (alda/configs/agents/<agent_name>.yaml, each with its source), then the preset's own
+# lines, then the command line. A preset that names none (cpu, the earlier CPU
+# experiments) is taken as written.
+
+PRECEDENCE = ("task preset (alda/configs/tasks/, named by `task_preset:`) < the agent's "
+              "preset (alda/configs/agents/<agent_name>.yaml) < the preset's own lines < "
+              "command-line overrides; a preset without task_preset is taken as written")
+
+
+def preset_help() -> list[str]:
+    """What `alda train --help-config` says of presets: how they compose, and which."""
+    return [f"# presets compose: {PRECEDENCE}",
+            f"# built-in presets (--config NAME): {', '.join(preset_names())}",
+            f"# task presets (task_preset: NAME): {', '.join(task_preset_names())}",
+            f"# agent presets (by agent_name): {', '.join(agent_preset_names())}"]
+
+
+def _configs(kind: str = "") -> Any:
+    files = resources.files("alda") / "configs"
+    return files / kind if kind else files
+
+
+def _names(kind: str = "") -> list[str]:
+    return sorted(p.name[:-5] for p in _configs(kind).iterdir() if p.name.endswith(".yaml"))
 
 
 def preset_names() -> list[str]:
-    files = resources.files("alda") / "configs"
-    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".yaml"))
+    """The built-in presets `--config` names (alda/configs/*.yaml)."""
+    return _names()
+
+
+def task_preset_names() -> list[str]:
+    """The task presets (alda/configs/tasks/): environment and protocol, no agent keys."""
+    return _names("tasks")
+
+
+def agent_preset_names() -> list[str]:
+    """The agents with a preset of their method keys (alda/configs/agents/)."""
+    return _names("agents")
+
+
+def _load_part(kind: str, name: str, _seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Built-in task or agent preset `name` (alda/configs/KIND/NAME.yaml), its `base:`
+    (another preset of the same kind) merged under it."""
+    where = f"config {kind}/{name}"
+    data = load_yaml((_configs(kind) / f"{name}.yaml").read_text(), where)
+    if not isinstance(data, dict):
+        raise AldaError(f"{where} must be a mapping of sections")
+    if "base" in data:
+        base = str(data.pop("base"))
+        if base in (*_seen, name) or base not in _names(kind):
+            raise AldaError(f"{where}: base {quoted(base)} is not another {kind} preset")
+        data = _merged(_load_part(kind, base, (*_seen, name)), data)
+    return data
+
+
+def compose(data: dict[str, Any], agent_name: str) -> dict[str, Any]:
+    """A preset's own lines (`load_preset`) composed for agent `agent_name`: the task
+    preset they name < that agent's preset (with its lines for this task preset, under
+    `tasks:`) < the own lines (PRECEDENCE). Lines that name no task preset: as they are."""
+    if "task_preset" not in data:
+        return data
+    own = dict(data)
+    task = own.pop("task_preset")
+    if not isinstance(task, str) or task not in task_preset_names():
+        raise AldaError(f"task_preset {quoted(task)} is not a task preset; accepted: "
+                        f"{', '.join(task_preset_names())}")
+    out = _load_part("tasks", task)
+    if agent_name in agent_preset_names():
+        agent = _load_part("agents", agent_name)
+        per_task = agent.pop("tasks", None) or {}
+        out = _merged(_merged(out, agent), per_task.get(task) or {})
+    return _merged(out, own)
+
+
+def resolve_preset(name_or_path: str, agent_name: str | None = None) -> dict[str, Any]:
+    """Preset `name_or_path` composed (`compose`) for `agent_name` (None: its own
+    agent_name, else alda): the sections before overrides and validation."""
+    data = load_preset(name_or_path)
+    return compose(data, agent_name or str(data.get("agent_name", "alda")))
 
 
 def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -362,8 +486,9 @@ def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def load_preset(name_or_path: str, _seen: tuple[str, ...] = ()) -> dict[str, Any]:
-    """A built-in preset by name (e.g. `walker_walk`, `cpu`) or a YAML file path. A preset
-    may start from another one (`base: NAME`) and set only what differs."""
+    """A built-in preset by name (e.g. `walker_walk`, `cpu`) or a YAML file path: its own
+    lines, not yet composed with a task or agent preset (`compose`). A preset may start
+    from another one (`base: NAME`) and set only what differs."""
     data = _load_preset_file(name_or_path)
     if "base" in data:
         base = str(data.pop("base"))
@@ -485,19 +610,29 @@ def make_config(preset: str | None, overrides: list[str] | None, *,
     for item in overrides or []:  # the agent's own keys depend on which agent is chosen
         if item.startswith("agent_name="):
             name = item.split("=", 1)[1]
-    agent_cls = _agent_config(name, agent_configs)
+    agent_cls = _agent_class(name, agent_configs)
+    data = compose(data, name)
     agent_keys = [f.name for f in dataclasses.fields(agent_cls)]
     for key, value in parse_overrides(overrides or [], agent_keys):
+        refuse_dead_override(key, agent_cls)
         set_dotted(data, key, value)
     cfg = build_dataclass(Config, data)
-    agent_cfg = build_dataclass(_agent_config(cfg.agent_name, agent_configs), cfg.agent,
-                                prefix="agent")
-    cfg.agent = dataclasses.asdict(agent_cfg)
+    cfg.agent = agent_config(_agent_class(cfg.agent_name, agent_configs), cfg.agent)
     validate(cfg, suites)
     return cfg
 
 
-def _agent_config(name: str, agent_configs: dict[str, type]) -> type:
+def refuse_dead_override(key: str, agent_cls: type) -> None:
+    """A key an agent dropped because it did nothing (`dead_keys`) is only read from old
+    files: on the command line (or a sweep's settings) it is an unknown key."""
+    leaf = key.removeprefix("agent.")
+    names = [f.name for f in dataclasses.fields(agent_cls)]
+    if key.startswith("agent.") and leaf in getattr(agent_cls, "dead_keys", {}) \
+            and leaf not in names:
+        raise unknown_key(leaf, names, "agent")
+
+
+def _agent_class(name: str, agent_configs: dict[str, type]) -> type:
     if name not in agent_configs:
         raise AldaError(f"unknown agent {quoted(name)}; accepted: "
                         f"{', '.join(sorted(agent_configs))} "

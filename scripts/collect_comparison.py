@@ -127,9 +127,9 @@ def official_table(out: Path) -> None:
     """out/official_eval.md: per agent and suite, every collected run's official return
     at its final step, their centre and interval as alda report computes them, and n; once
     ALDA is among them, ALDA's minus each other agent's, as `alda report --versus alda`."""
-    from alda.report.build import (
+    from alda.report.runs import agent_label
+    from alda.report.statistics import (
         HOLM_LEVEL,
-        agent_label,
         difference,
         difference_p,
         holm,
@@ -229,7 +229,7 @@ def main() -> int:
             official_eval(run, dest, args.colors, args.videos)
     collected = sorted(r for r in args.out.glob("*") if (r / "summary.json").is_file())
     if collected:
-        from alda.report.build import load_run
+        from alda.report.runs import load_run
 
         # ALDA against each baseline, as the study reads it, once an ALDA run is in.
         versus = (["--versus", "alda"] if any(load_run(r).agent == "alda" for r in collected)

@@ -30,7 +30,7 @@ import numpy as np
 
 from alda.errors import AldaError
 from alda.evaluate import ConstantPolicy, Evaluator, eval_seed, run_episodes
-from alda.report.build import load_run, random_return
+from alda.report.runs import load_run, random_return
 from alda.run.directory import config_from_run
 
 

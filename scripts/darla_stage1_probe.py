@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from alda.agents import make
-from alda.analysis.analyze import figures as figures
+from alda.analysis import figures
 from alda.analysis.analyze import held_out_predictions
 from alda.evaluate import make_suite_env
 from alda.replay import ReplayBuffer

@@ -4,11 +4,13 @@ For every built-in agent, through the `alda train` command line only (so the sam
 drives an old and a new checkout):
 - a full deterministic tiny run of 60 agent steps (episodes of 40, evaluations on two
   suites every 20 steps, the pre-training phase, checkpoints every 20), and
-- the same run stopped at 30 steps and resumed to 60 (`alda train --resume`).
+- the same run ended at 30 steps and extended to 60 (`alda train --resume`).
 Both runs' `train.csv`, `eval.csv` and `pretrain.csv` cells, wall-clock columns aside,
-and the final checkpoint's tensors (networks, optimisers) go into one JSON file. The
-step-30 checkpoint of the second run is kept (`OUT/<agent>/half_at_30`), so a newer
-checkout can resume it (`--resume-from OLD_OUT`): checkpoints written before load after.
+and the final checkpoint's tensors (networks, optimisers) go into one JSON file; the
+resumed run must equal the full one but for the evaluation of step 30, the shorter run's
+last step (every run ends with one). The step-30 checkpoint of the second run is kept
+(`OUT/<agent>/half_at_30`), so a newer checkout can resume it (`--resume-from OLD_OUT`):
+checkpoints written before load after.
 
     # on the old checkout, then on the new one
     PYTHONPATH=OLD python scripts/same_numbers.py --out /tmp/before
@@ -136,10 +138,10 @@ def compare(a_dir: Path, b_dir: Path) -> int:
     a = json.loads((a_dir / "numbers.json").read_text())
     b = json.loads((b_dir / "numbers.json").read_text())
     problems, compared = [], 0
-    for name in sorted(set(a) | set(b)):
-        if name not in a or name not in b:
-            problems.append(f"{name}: only in {'before' if name in a else 'after'}")
-            continue
+    only = sorted(set(a) ^ set(b))
+    if only:  # a run over some agents (--agents) is compared on those
+        print(f"not in both, so not compared: {', '.join(only)}")
+    for name in sorted(set(a) & set(b)):
         pairs = [("full", "full"), ("resumed", "resumed"), ("full", "resumed"),
                  ("full_checkpoint", "full_checkpoint"),
                  ("resumed_checkpoint", "resumed_checkpoint")]
@@ -157,6 +159,8 @@ def compare(a_dir: Path, b_dir: Path) -> int:
                     problems.append(f"{name} {ka} vs {kb}: {len(diff)} entries differ, "
                                     f"first {diff[:3]}")
                 continue
+            if ka != kb:  # a run that ended at 30 evaluated its last step: not in the full run
+                y = {**y, "eval.csv": [r for r in y.get("eval.csv", []) if r["step"] != "30"]}
             compared += count_cells(x)
             for log in sorted(set(x) | set(y)):
                 if x.get(log) != y.get(log):

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from alda.errors import AldaError
-from alda.report.build import Run, load_run, random_return
+from alda.report.runs import Run, load_run, random_return
 
 
 def cell(value: float) -> str:

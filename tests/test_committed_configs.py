@@ -28,3 +28,13 @@ def test_a_committed_run_config_loads_and_builds_its_agent(run):
     agent = make(cfg.agent_name, (channels, cfg.env.image_size, cfg.env.image_size), 1,
                  config=cfg.agent)
     assert agent.name == cfg.agent_name  # every recorded agent key is still accepted
+    # ... and reaches the agent with its recorded value, but the keys that did nothing
+    # (qlae's beta, sac_ae's embedding_size: ignored with a note) and those a release
+    # dropped at the value that changed nothing (removed_keys).
+    cls = type(agent.config)
+    dropped = {**getattr(cls, "dead_keys", {}), **getattr(cls, "removed_keys", {})}
+    for key, value in cfg.agent.items():
+        if key in dropped:
+            assert not hasattr(agent.config, key), key
+        else:
+            assert getattr(agent.config, key) == value, key

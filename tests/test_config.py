@@ -1,6 +1,8 @@
 """Config validation: every bad input is one clear AldaError naming the problem."""
 
 import dataclasses
+import json
+from pathlib import Path
 
 import pytest
 
@@ -15,15 +17,15 @@ def test_presets_resolve_and_match_the_paper():
     cfg = make_config("walker_walk")
     assert cfg.env.task == "walker-walk" and cfg.train.batch_size == 128
     assert cfg.train.steps == 500_000 and cfg.train.eval_every == 10_000
-    assert cfg.agent["beta"] == 100.0 and cfg.agent["quantization_weight"] == 0.0
-    assert make_config("finger_spin").agent["quantization_weight"] == pytest.approx(0.01)
+    assert cfg.agent.beta == 100.0 and cfg.agent.quantization_weight == 0.0
+    assert make_config("finger_spin").agent.quantization_weight == pytest.approx(0.01)
 
 
 def test_overrides_dotted_and_bare():
     cfg = make_config("cpu", ["train.steps=10", "batch_size=8", "agent.beta=10",
                               "eval_suites=[train]"])
     assert cfg.train.steps == 10 and cfg.train.batch_size == 8
-    assert cfg.agent["beta"] == 10.0 and cfg.train.eval_suites == ["train"]
+    assert cfg.agent.beta == 10.0 and cfg.train.eval_suites == ["train"]
 
 
 @pytest.mark.parametrize("overrides, message", [
@@ -53,6 +55,12 @@ def test_overrides_dotted_and_bare():
     (["agent_name=sac", "agent.beta=10"], "unknown config key 'agent.beta'"),
     (["agent_name=sac", "beta=10"], "unknown config key 'beta'"),
     (["agent_name=sacc"], "unknown agent 'sacc'; accepted: alda, alda_cg"),
+    # Keys that did nothing and are gone: an old file's loads with a note, a new run's
+    # command line gets the usual error.
+    (["agent_name=qlae", "agent.beta=100"], "unknown config key 'agent.beta'"),
+    (["agent_name=qlae", "beta=100"], "unknown config key 'beta'"),
+    (["agent_name=sac_ae", "agent.embedding_size=50"],
+     "unknown config key 'agent.embedding_size'"),
 ])
 def test_bad_config_is_one_clear_error(overrides, message):
     with pytest.raises(AldaError, match=message.replace("[", r"\[").replace(".", r"\.")):
@@ -114,7 +122,7 @@ def test_configs_of_the_layout_before_the_speed_section_load_with_the_same_meani
     assert agent_cfg.beta == 10.0 and not hasattr(agent_cfg, "reuse_encoder_pass")
     # The same override in both places must agree.
     cfg = make_config("cpu", ["agent.precision=bf16", "speed.precision=bf16"])
-    assert cfg.speed.precision == "bf16" and "precision" not in cfg.agent
+    assert cfg.speed.precision == "bf16" and not hasattr(cfg.agent, "precision")
     with pytest.raises(AldaError, match="agent.precision='bf16' and speed.precision='fp32' "
                                         "disagree"):
         make_config("cpu", ["agent.precision=bf16", "speed.precision=fp32"])
@@ -138,14 +146,20 @@ def test_each_agent_config_holds_only_keys_that_act_on_it():
     assert not keys["bioae"] & {"values_per_latent", "beta", "latent_lr",
                                 "commitment_weight", "quantization_weight"}
     assert {"activity_weight", "weight_energy_weight"} <= keys["bioae"]
+    # QLAE's argmin has no softmax temperature; SAC+AE's heads read feature_dim.
+    assert "beta" not in keys["qlae"] and "values_per_latent" in keys["qlae"]
+    assert "embedding_size" not in keys["sac_ae"] and "feature_dim" in keys["sac_ae"]
 
 
 def test_a_preset_may_start_from_another_and_set_only_what_differs(tmp_path):
-    from alda.config import load_preset
+    from alda.config import load_preset, resolve_preset
     from alda.errors import AldaError
 
-    walker, finger = load_preset("repo_walker_walk"), load_preset("repo_finger_spin")
-    assert finger["env"]["task"] == "finger-spin" and "base" not in finger
+    base, shorter = load_preset("cartpole_balance_cpu"), load_preset("cartpole_balance_cpu_112min")
+    assert "base" not in shorter and shorter == {**base, "train": {
+        "shifted_eval_every": None, "time_limit_min": 112}}
+    walker, finger = resolve_preset("repo_walker_walk"), resolve_preset("repo_finger_spin")
+    assert finger["env"]["task"] == "finger-spin"
     assert {**finger, "env": {**finger["env"], "task": "walker-walk"}} == walker
     for agent in ("darla", "repo"):  # the paper's four tasks for the two new baselines
         for task in ("walker_walk", "cartpole_balance", "finger_spin", "ball_in_cup_catch"):
@@ -154,3 +168,104 @@ def test_a_preset_may_start_from_another_and_set_only_what_differs(tmp_path):
     loop.write_text(f"base: {loop}\n")
     with pytest.raises(AldaError, match="'base' chain loops back"):
         load_preset(str(loop))
+
+
+# ------------------------------------------------ presets composed of task and agent presets
+
+FIXTURE = Path(__file__).parent / "data" / "preset_configs.json"
+# Keys dropped since the fixture was written because they did nothing for the agent.
+DEAD = {"qlae": ("beta",), "sac_ae": ("embedding_size",)}
+
+
+def test_every_preset_of_before_composition_resolves_exactly_as_it_did():
+    from alda.config import to_dict
+
+    before = json.loads(FIXTURE.read_text())["presets"]
+    assert sorted(before) == preset_names()  # no preset name lost, none added unseen
+    for name, entry in before.items():
+        expected = entry["config"]
+        for key in DEAD.get(expected["agent_name"], ()):
+            del expected["agent"][key]
+        resolved = to_dict(make_config(name, entry["overrides"]))
+        # Key order too: config.yaml is written in it.
+        assert json.dumps(resolved) == json.dumps(expected), name
+
+
+def test_a_task_preset_takes_the_chosen_agents_own_keys():
+    from alda.agents import AGENTS
+    from alda.config import agent_preset_names, to_dict
+
+    overlay = ["agent.overlay_images=tests"]
+    svea = make_config("walker_walk", ["agent_name=svea", *overlay])
+    assert to_dict(svea) == to_dict(make_config("svea_walker_walk", overlay))
+    assert svea.agent.embedding_size == 100 and svea.train.eval_every == 10_000
+    # Every agent on every task preset of the paper's scale: its preset's keys, and ALDA's
+    # finger-spin line (quantisation on) only for ALDA and the agents that take its keys.
+    assert set(agent_preset_names()) == {n for n, c in AGENTS.items()
+                                        if c.__module__.startswith("alda.agents.")}
+    for task in ("walker_walk", "cartpole_balance", "finger_spin", "ball_in_cup_catch"):
+        for agent in agent_preset_names():
+            extra = overlay if agent == "svea" else []
+            cfg = make_config(task, [f"agent_name={agent}", *extra])
+            assert cfg.agent_name == agent and cfg.train.steps == 500_000
+            if f"{agent}_{task}" in preset_names():
+                assert to_dict(cfg) == to_dict(make_config(f"{agent}_{task}", extra))
+    assert make_config("finger_spin", ["agent_name=alda_cg"]).agent.quantization_weight == 0.01
+    assert make_config("walker_walk", ["agent_name=alda_cg"]).agent.quantization_weight == 0.0
+    # The CPU protocol with another agent's keys; cpu (no task preset) is as written.
+    darla = make_config("cartpole_balance_cpu", ["agent_name=darla"])
+    assert (darla.env.action_repeat, darla.agent.reconstruction) == (8, "dae")
+    assert make_config("cpu", ["agent_name=darla"]).agent.reconstruction == "pixel"
+
+
+def test_composition_precedence_task_agent_own_lines_command_line(tmp_path):
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("task_preset: walker_walk\nagent_name: darla\n"
+                    "train: {seed_steps: 7000, eval_every: 5000}\nagent: {beta: 2.0}\n")
+    cfg = make_config(str(mine))
+    assert cfg.env.task == "walker-walk" and cfg.train.checkpoint_every == 50_000  # task
+    assert cfg.agent.reconstruction == "dae" and cfg.agent.latent_dim == 32  # agent preset
+    assert (cfg.train.seed_steps, cfg.agent.beta) == (7000, 2.0)  # own lines over both
+    cfg = make_config(str(mine), ["train.seed_steps=9000", "agent.beta=3"])
+    assert (cfg.train.seed_steps, cfg.agent.beta) == (9000, 3.0)  # the command line last
+    mine.write_text("task_preset: walker_run\n")
+    with pytest.raises(AldaError, match="task_preset 'walker_run' is not a task preset; "
+                                        "accepted: .*walker_walk"):
+        make_config(str(mine))
+
+
+def test_help_config_says_how_presets_compose(capsys):
+    from alda.cli import main
+
+    assert main(["train", "--help-config"]) == 0
+    out = capsys.readouterr().out
+    assert "# presets compose: task preset (alda/configs/tasks/, named by `task_preset:`) < " \
+           "the agent's preset (alda/configs/agents/<agent_name>.yaml) < the preset's own " \
+           "lines < command-line overrides" in out
+    assert "# task presets (task_preset: NAME): " in out and "walker_walk" in out
+
+
+def test_the_agent_config_is_its_dataclass_end_to_end():
+    from alda.agents import AGENTS, make
+
+    cfg = make_config("walker_walk", ["agent.beta=20"])
+    assert type(cfg.agent) is AGENTS["alda"].config_class and cfg.agent.beta == 20.0
+    agent = make("alda", (9, 32, 32), 1, cfg.agent)
+    assert agent.config is cfg.agent  # used as it is, not rebuilt
+    assert make("alda", (9, 32, 32), 1, {"beta": 20.0}).config == cfg.agent  # or a dict
+
+
+def test_a_dead_key_in_a_file_loads_with_a_note_and_is_ignored(tmp_path, capsys):
+    from alda.agents import make
+
+    # Any value did nothing: qlae quantises by argmin, sac_ae's heads read feature_dim.
+    qlae = make("qlae", (9, 32, 32), 1, {"beta": 37.5, "hidden_dim": 16})
+    assert not hasattr(qlae.config, "beta") and qlae.config.hidden_dim == 16
+    err = capsys.readouterr().err
+    assert "alda: note: agent.beta=37.5 is ignored (no longer a key): qlae's argmin " \
+           "quantisation has no softmax" in err
+    old = tmp_path / "old.yaml"
+    old.write_text("agent_name: sac_ae\nagent: {embedding_size: 77, feature_dim: 20}\n")
+    cfg = make_config(str(old))
+    assert cfg.agent.feature_dim == 20 and not hasattr(cfg.agent, "embedding_size")
+    assert "agent.embedding_size=77 is ignored" in capsys.readouterr().err

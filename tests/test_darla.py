@@ -294,7 +294,7 @@ def test_a_config_written_before_the_dae_target_loads_as_the_pixel_target():
     make("darla", OBS, 1, {k: v for k, v in DAE_SMALL.items()}).load_train_state(
         old.train_state())
     # The presets, in contrast, run DARLA's own target.
-    assert make_config("darla_cartpole_balance").agent["reconstruction"] == "dae"
+    assert make_config("darla_cartpole_balance").agent.reconstruction == "dae"
 
 
 DAE_RUN = DARLA_RUN + ["agent.reconstruction=dae", "agent.dae_bottleneck=6",

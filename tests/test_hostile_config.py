@@ -63,7 +63,7 @@ def test_an_alias_alone_is_refused_naming_the_file_and_line(tmp_path):
 
 
 def test_an_alias_bomb_in_a_sweep_file_is_refused_at_once(tmp_path):
-    from alda.sweep.driver import load_sweep
+    from alda.sweep.spec import load_sweep
 
     path = tmp_path / "sweep.yaml"
     path.write_text(SWEEP + bomb().replace("note:", "settings:\n  note:"))
@@ -150,7 +150,7 @@ def test_an_error_quoting_a_long_value_is_short(tmp_path, capsys, write, args, l
     SWEEP + "budget:\n  steps: 1" + "0" * 400 + "\n",
 ])
 def test_a_sweep_error_quoting_a_long_value_is_short(tmp_path, text):
-    from alda.sweep.driver import load_sweep
+    from alda.sweep.spec import load_sweep
 
     path = tmp_path / "sweep.yaml"
     path.write_text(text)
@@ -261,7 +261,7 @@ def test_a_billion_steps_is_still_accepted_and_a_resume_cannot_pass_the_ceiling(
 
 
 def test_a_sweeps_budget_beyond_a_billion_steps_is_refused(tmp_path):
-    from alda.sweep.driver import load_sweep
+    from alda.sweep.spec import load_sweep
 
     path = tmp_path / "sweep.yaml"
     path.write_text(SWEEP + "budget:\n  steps: 1000000000000000\n")
@@ -298,11 +298,10 @@ def test_printed_resume_commands_quote_the_run_directory(tmp_path, capsys):
     assert words[:4] == ["alda", "train", "--resume", str(run)]
     assert _pasted(in_use(run, {}))[:4] == ["alda", "train", "--resume", str(run)]
     # The command printed when a signal stops the run.
-    trainer = SimpleNamespace(cfg=SimpleNamespace(train=SimpleNamespace(keep_checkpoints=2)),
-                              run_dir=run, state=SimpleNamespace(episode_actions=[0], step=7))
-    checkpoints = RunCheckpoints(trainer)
+    cfg = SimpleNamespace(train=SimpleNamespace(keep_checkpoints=2))
+    checkpoints = RunCheckpoints(cfg, run, parts=None)
     checkpoints.save = lambda: run / "checkpoints" / "step_000000007.pt"
-    assert checkpoints.stop() == {"stopped": True, "step": 7}
+    assert checkpoints.stop() == run / "checkpoints" / "step_000000007.pt"
     out = capsys.readouterr().out
     assert _pasted(out) == ["alda", "train", "--resume", str(run)]
 

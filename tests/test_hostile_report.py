@@ -16,7 +16,8 @@ import yaml
 
 from alda.cli import main
 from alda.errors import AldaError
-from alda.report.build import load_run, report, return_range
+from alda.report.command import report
+from alda.report.runs import load_run, return_range
 
 HEADER = "step,suite,policy,return_mean,return_std,episodes,elapsed_s"
 GOOD = ["0,train,random,275.8,40.5,10,28.3",

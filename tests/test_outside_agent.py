@@ -145,6 +145,6 @@ def test_an_installed_package_declares_its_agent_through_an_entry_point(tmp_path
     monkeypatch.delitem(agents.AGENTS, "toy_ep", raising=False)
     assert "toy_ep" in agents.entry_point_names()
     cfg = make_config("cpu", ["agent_name=toy_ep", "agent.shift_pad=2"])
-    assert cfg.agent["shift_pad"] == 2
+    assert cfg.agent.shift_pad == 2
     assert agents.agent_class("toy_ep").__module__ == "entrypkg.toy"
     monkeypatch.delitem(agents.AGENTS, "toy_ep")

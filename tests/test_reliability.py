@@ -141,7 +141,7 @@ def test_a_lower_learning_rate_on_resume_is_applied_and_recorded(finished_run, c
 
     loaded = load_agent(finished_run / "checkpoints" / "step_000000080.pt")
     assert loaded.agent.critic_optimizer.param_groups[0]["lr"] == pytest.approx(3e-4)
-    assert loaded.config.agent["critic_lr"] == pytest.approx(3e-4)
+    assert loaded.config.agent.critic_lr == pytest.approx(3e-4)
 
 
 def test_a_run_of_the_layout_before_the_speed_section_resumes_and_may_change_precision(

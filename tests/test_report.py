@@ -16,20 +16,11 @@ from scipy.stats import trim_mean
 
 from alda.cli import main
 from alda.errors import AldaError
-from alda.report.build import (
-    bootstrap_ci,
-    curve,
-    difference,
-    final_table,
-    finals_past,
-    group,
-    interval,
-    iqm,
-    load_run,
-    report,
-    separation,
-)
+from alda.report.command import report
 from alda.report.figures import plot_task
+from alda.report.runs import group, load_run
+from alda.report.statistics import bootstrap_ci, difference, interval, iqm, separation
+from alda.report.tables import curve, final_table, finals_past
 
 # Student-t 97.5% quantiles for 1, 2 and 3 degrees of freedom, as printed in t tables.
 T975 = {1: 12.7062047, 2: 4.3026527, 3: 3.1824463}

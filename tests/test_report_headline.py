@@ -17,8 +17,9 @@ from matplotlib.colors import to_hex
 from scipy.stats import t as student_t
 
 from alda.cli import main
-from alda.report.build import difference_p, holm, report
+from alda.report.command import report
 from alda.report.curves import AGENT_COLOURS, agent_colours, plot_curves
+from alda.report.statistics import difference_p, holm
 
 T975_2 = 4.3026527  # t(0.975, 2 degrees of freedom), as printed in t tables
 

@@ -19,7 +19,7 @@ import yaml
 from PIL import Image
 
 from alda.cli import main
-from alda.report.build import report
+from alda.report.command import report
 from alda.report.html import SCRIPT
 
 EVIL = "<script>alert(1)</script>"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from alda.report.build import report
+from alda.report.command import report
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"

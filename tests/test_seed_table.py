@@ -8,7 +8,7 @@ from pathlib import Path
 
 import yaml
 
-from alda.report.build import Run, load_run
+from alda.report.runs import Run, load_run
 
 
 def write_run(run: Path, seed: int, rows: list[tuple[int, str, str, float]]) -> Run:

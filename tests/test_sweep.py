@@ -19,18 +19,11 @@ import yaml
 from alda import cli
 from alda.errors import AldaError
 from alda.run.directory import COMMAND_ENV
-from alda.sweep.driver import (
-    ABSENT,
-    Lease,
-    _drive,
-    check_root,
-    config_mismatch,
-    execute_run,
-    load_sweep,
-    run_state,
-    run_sweep,
-    select_runs,
-)
+from alda.run.lease import Lease
+from alda.sweep.driver import _drive, run_sweep
+from alda.sweep.execution import execute_run, stop_file
+from alda.sweep.root import ABSENT, check_root, config_mismatch, run_state
+from alda.sweep.spec import load_sweep, select_runs
 
 SMOKE = Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml"
 
@@ -254,7 +247,7 @@ def test_a_stale_lease_of_a_finished_run_is_cleared_and_a_live_one_kept(tmp_path
 
 def test_the_drivers_report_line_counts_the_runs_the_report_holds(tmp_path, capsys,
                                                                    monkeypatch):
-    import alda.report.build
+    import alda.report.command
 
     sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 3]")))
     root = tmp_path / "root"
@@ -266,7 +259,7 @@ def test_the_drivers_report_line_counts_the_runs_the_report_holds(tmp_path, caps
         given.append(paths)
         return {"runs": 1, "loaded": len(paths), "figures": []}
 
-    monkeypatch.setattr(alda.report.build, "report", fake_report)
+    monkeypatch.setattr(alda.report.command, "report", fake_report)
     assert _drive(_NoRay(), root, sweep, 30.0, report=True) == 0
     out = capsys.readouterr().out
     assert len(given[0]) == 2
@@ -278,7 +271,7 @@ def test_the_drivers_report_line_counts_the_runs_the_report_holds(tmp_path, caps
     def no_report(paths, out, **kwargs):
         raise AldaError("alda report needs at least one run directory")
 
-    monkeypatch.setattr(alda.report.build, "report", no_report)
+    monkeypatch.setattr(alda.report.command, "report", no_report)
     assert _drive(_NoRay(), root, sweep, 30.0, report=True) == 0
     out = capsys.readouterr().out
     assert "no report: alda report needs at least one run directory" in out
@@ -496,7 +489,7 @@ def test_a_driver_waiting_only_on_runs_held_elsewhere_sleeps_instead_of_spinning
         tmp_path, monkeypatch):
     # ray.wait([]) returns at once: the driver that had only a lease held by another
     # process to wait on used a whole core. It must sleep until the run's next look.
-    from alda.sweep.driver import driver as sweep_module
+    from alda.sweep import driver as sweep_module
 
     spec = load_sweep(write(tmp_path, BASE)).runs[0]
     driver = sweep_module._Driver(_NoRay(), tmp_path / "root", load_sweep(write(tmp_path, BASE)))
@@ -521,15 +514,13 @@ def _checkpoints(tmp_path):
 
     from alda.run.checkpoints import RunCheckpoints
 
-    trainer = SimpleNamespace(cfg=SimpleNamespace(train=SimpleNamespace(keep_checkpoints=2)),
-                              run_dir=tmp_path / "run")
-    trainer.checkpoints = RunCheckpoints(trainer)
-    return trainer
+    cfg = SimpleNamespace(train=SimpleNamespace(keep_checkpoints=2))
+    return SimpleNamespace(checkpoints=RunCheckpoints(cfg, tmp_path / "run", parts=None))
 
 
 def test_the_drivers_stop_request_reaches_the_run_once_even_after_its_own_signal(
         tmp_path, capsys):
-    from alda.sweep.driver import stops_when_asked
+    from alda.sweep.execution import stops_when_asked
 
     trainer = _checkpoints(tmp_path)
     path = tmp_path / "run.stop"
@@ -600,7 +591,7 @@ class _HeldRay:
 
 
 def test_a_stopped_driver_asks_its_runs_to_stop_and_starts_nothing_more(tmp_path, capsys):
-    from alda.sweep.driver import driver as sweep_module
+    from alda.sweep import driver as sweep_module
 
     sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 2, 3]")))
     root = tmp_path / "root"
@@ -608,7 +599,7 @@ def test_a_stopped_driver_asks_its_runs_to_stop_and_starts_nothing_more(tmp_path
     driver = sweep_module._Driver(ray, root, sweep)
     driver.task = type("Task", (), {"remote": staticmethod(ray.remote_call)})()
     one, two, three = (s.name for s in sweep.runs)
-    stale = sweep_module.stop_file(root, one)  # left by an earlier driver killed mid-stop
+    stale = stop_file(root, one)  # left by an earlier driver killed mid-stop
     stale.parent.mkdir(parents=True)
     stale.write_text("old driver")
     driver.start()

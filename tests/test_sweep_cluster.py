@@ -29,7 +29,10 @@ from test_faults import same_rows
 from alda.errors import AldaError
 from alda.run.directory import COMMAND_ENV
 from alda.run.lease import Lease, pid_alive
-from alda.sweep.driver import execute_run, hold_root, load_sweep, run_state
+from alda.sweep.driver import hold_root
+from alda.sweep.execution import execute_run
+from alda.sweep.root import run_state
+from alda.sweep.spec import load_sweep
 
 LEASE_TIMEOUT_S = "10"
 SETTINGS = """\
@@ -470,7 +473,7 @@ def test_a_driver_lease_is_refused_while_live_taken_over_when_stale_and_released
             refused.value)
         assert sorted(p.name for p in theirs.parent.iterdir()) == [theirs.name]
         # Disjoint runs (--only): both drive the same root.
-        from alda.sweep.driver import select_runs
+        from alda.sweep.spec import select_runs
 
         mine = hold_root(root, select_runs(sweep, ["*seed1"]))
         mine.release()
@@ -505,7 +508,7 @@ def test_a_lease_heartbeat_older_than_alda_lease_timeout_s_is_stale(tmp_path):
 def test_a_full_disk_is_told_apart_from_other_failures():
     import errno
 
-    from alda.sweep.driver import disk_full_error
+    from alda.sweep.execution import disk_full_error
 
     try:
         try:
@@ -524,7 +527,7 @@ def test_a_full_disk_is_told_apart_from_other_failures():
 def test_a_run_that_finds_the_disk_full_stops_the_sweep_without_retries(tmp_path, capsys):
     from test_sweep import _HeldRay
 
-    from alda.sweep.driver import driver as sweep_module
+    from alda.sweep import driver as sweep_module
 
     sweep = _sweep(tmp_path, [1, 2, 3])
     root = tmp_path / "root"

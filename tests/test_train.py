@@ -17,6 +17,7 @@ from alda.cli import main
 from alda.errors import AldaError
 from alda.run.checkpoint_files import load_checkpoint
 from alda.run.loop import DivergenceError, Schedule, Trainer, make_config
+from alda.run.summary import finish_run
 
 # 40 agent steps per episode (action repeat 25), 32x32 frames, small heads: seconds a run.
 TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
@@ -28,6 +29,14 @@ TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32"
 
 def tiny(*extra: str):
     return make_config("cpu", TINY + list(extra))
+
+
+def finished(cfg, run: Path) -> dict:
+    """A run to its end and then its summary, as `alda train` runs them."""
+    with Trainer(cfg, run, quiet=True) as trainer:
+        outcome = trainer.run()
+        return finish_run(cfg, run, outcome, trainer.agent, trainer.env, trainer.evaluator,
+                          quiet=True)
 
 
 def stop_after_update(trainer: Trainer, at: int) -> None:
@@ -75,7 +84,7 @@ def same_agent(a: Path, b: Path) -> None:
 def test_tiny_run_writes_a_complete_run_directory(tmp_path):
     cfg = tiny("train.steps=80", "train.eval_every=40", "train.checkpoint_every=40",
                "train.analysis_frames=20", "note=Solve it with the learning preset.")
-    summary = Trainer(cfg, tmp_path / "run", quiet=True).run()
+    summary = finished(cfg, tmp_path / "run")
     run = tmp_path / "run"
     # The run ends with the analysis of its last step and the preset's note.
     for name in ("reconstructions.png", "traversals.png", "q_values.png", "state_probe.csv"):
@@ -155,6 +164,7 @@ def test_sigterm_checkpoints_and_says_how_to_resume(tmp_path):
     assert f"alda train --resume {run}" in out
     state = load_checkpoint(sorted((run / "checkpoints").glob("step_*.pt"))[-1])
     assert 20 <= state["step"] < 100000
+    assert not list(run.glob("summary.*")) and not (run / "curves.png").exists()
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):
@@ -249,7 +259,7 @@ def test_time_limit_stops_at_an_episode_end_with_a_final_evaluation(tmp_path):
     # spent stops the run at the first episode end.
     cfg = tiny("train.steps=200", "train.eval_every=1000", "train.checkpoint_every=1000",
                "train.time_limit_min=0.0001")
-    summary = Trainer(cfg, tmp_path / "run", quiet=True).run()
+    summary = finished(cfg, tmp_path / "run")
     assert summary["stopped_by_time_limit"]["step"] == 40
     evals = rows(tmp_path / "run" / "eval.csv")
     assert {(r["policy"], int(r["step"])) for r in evals} == {
@@ -317,7 +327,7 @@ def test_meta_records_the_precision_auto_chose_and_why(tmp_path, monkeypatch):
     assert trainer.agent.fast.precision(torch.device("cpu")) == "bf16"
     trainer.evaluator.close()
     # Set explicitly, it is taken as set, and said so.
-    other = Trainer(tiny("agent_name=sac_ae", "train.steps=30", "train.eval_episodes=0",
+    other = Trainer(tiny("agent_name=sac", "train.steps=30", "train.eval_episodes=0",
                          "speed.precision=bf16"), tmp_path / "run3", quiet=True)
     meta = json.loads((tmp_path / "run3" / "meta.json").read_text())
     assert meta["precision"] == "bf16" and meta["precision_reason"] == (

@@ -47,7 +47,7 @@ from alda.agents.sac import SAC, SACConfig
 from alda.agents.sac_ae import SACAE
 from alda.agents.sac_alda import SACALDA, ALDAConfig
 from alda.agents.svea import SVEA
-from alda.config import Config, SpeedConfig, build_dataclass
+from alda.config import Config, SpeedConfig, agent_config, build_dataclass
 from alda.errors import AldaError
 
 AGENTS: dict[str, type[Agent]] = {}
@@ -232,12 +232,11 @@ def config_classes() -> dict[str, type]:
 
 def make(name: str, obs_shape: tuple[int, ...], action_dim: int, config: Any = None,
          speed: SpeedConfig | dict[str, Any] | None = None) -> Agent:
-    """Build agent `name`. `config` is its config dataclass, a dict of overrides, or None;
-    `speed` the speed section (a SpeedConfig or a dict; None: fp32 eager)."""
+    """Build agent `name`. `config` is its config dataclass (used as it is), a dict of
+    overrides (checked and built once), or None; `speed` the speed section (a SpeedConfig
+    or a dict; None: fp32 eager)."""
     cls = agent_class(name)
-    if config is None or isinstance(config, dict):
-        config = build_dataclass(cls.config_class, config or {}, prefix="agent")
-    agent = cls(obs_shape, action_dim, config)
+    agent = cls(obs_shape, action_dim, agent_config(cls.config_class, config))
     if speed is not None:
         agent.use_speed(speed if isinstance(speed, SpeedConfig) else
                         build_dataclass(SpeedConfig, speed, prefix="speed"))
@@ -265,8 +264,8 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
     cls = ensure_from_record(state, f"checkpoint {checkpoint}"
                              if not isinstance(checkpoint, dict) else "checkpoint")
     cfg = build_dataclass(Config, state["config"])
-    agent = cls(tuple(state["obs_shape"]), state["action_dim"],
-                build_dataclass(cls.config_class, cfg.agent, prefix="agent"))
+    cfg.agent = agent_config(cls.config_class, cfg.agent)  # built once, kept in the config
+    agent = cls(tuple(state["obs_shape"]), state["action_dim"], cfg.agent)
     agent.use_speed(cfg.speed)
     agent.to(device)
     try:

@@ -9,11 +9,13 @@ beta -> infinity limit of ALDA's softmax. Everything else is SAC+ALDA's.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 from torch.nn import functional as F
 
-from alda.agents.sac_alda import SACALDA, ALDAConfig
+from alda.agents.autoencoder_sac import AutoencoderSACConfig
+from alda.agents.sac_alda import SACALDA
 from alda.config import option
 from alda.latent import AssociativeLatent
 
@@ -27,16 +29,27 @@ class QuantizedLatent(AssociativeLatent):
 
 
 @dataclass
-class QLAEConfig(ALDAConfig):
+class QLAEConfig(AutoencoderSACConfig):
+    # ALDA's codebook keys (alda/agents/sac_alda.py's ALDAConfig, in its order) but beta:
+    # the argmin has no softmax whose temperature beta would be.
+    dead_keys: ClassVar[dict[str, str]] = {
+        "beta": "qlae's argmin quantisation has no softmax, so beta (the association's "
+                "inverse temperature) never acted on it"}
+
+    values_per_latent: int = option(12, "codebook values per latent")
+    latent_lr: float = option(1e-3, "Adam learning rate of the codebook")
     # Source of both weights: the ALDA authors' QLAE settings (SumeetBatra/
     # disentanglement_playground, disentangle/configs/qlae.yaml: quantization 0.01,
     # commitment 0.01, weight decay 0.1, lr 1e-3, latent lr 1e-3).
+    commitment_weight: float = option(0.01, "weight of the commitment loss |z - sg(z_q)|^2")
     quantization_weight: float = option(0.01, "weight of the quantisation loss "
                                         "|sg(z) - z_q|^2, which trains the codebook")
-    commitment_weight: float = option(0.01, "weight of the commitment loss |z - sg(z_q)|^2")
 
     def validate(self) -> None:
         super().validate()
+        if self.values_per_latent < 1:
+            raise ValueError(f"impossible value for agent.values_per_latent: "
+                             f"{self.values_per_latent}")
         if self.quantization_weight <= 0:
             raise ValueError("agent.quantization_weight must be > 0 for qlae: without it "
                              "the codebook never moves")
@@ -48,4 +61,4 @@ class SACQLAE(SACALDA):
 
     def make_latent(self) -> torch.nn.Module:
         c = self.config
-        return QuantizedLatent(c.num_latents, c.values_per_latent, c.beta)
+        return QuantizedLatent(c.num_latents, c.values_per_latent)  # argmin: no beta

@@ -38,10 +38,15 @@ from alda.replay import ReplayBuffer
 
 
 @dataclass
-class SACConfig:
-    """SAC's hyperparameters (docs/method.md, "Hyperparameters")."""
-
+class _EmbeddingSize:
     embedding_size: int = option(256, "width of the embedding the two projections read")
+
+
+@dataclass
+class SACCoreConfig:
+    """SAC's hyperparameters but the embedding width: the config base of an agent whose
+    heads read a width its source names otherwise (SAC+AE's feature_dim)."""
+
     hidden_dim: int = option(1024, "hidden width of the actor and critic MLPs")
     discount: float = option(0.99, "discount factor gamma")
     actor_lr: float = option(1e-3, "Adam learning rate of the actor and its projection")
@@ -62,7 +67,6 @@ class SACConfig:
 
     def validate(self) -> None:
         checks = {
-            "embedding_size": self.embedding_size >= 1,
             "hidden_dim": self.hidden_dim >= 1,
             "discount": 0 <= self.discount <= 1,
             "critic_tau": 0 < self.critic_tau <= 1,
@@ -75,6 +79,19 @@ class SACConfig:
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"impossible value for agent.{bad[0]}: {getattr(self, bad[0])}")
+
+
+# _EmbeddingSize is the last base so that embedding_size stays the first key (dataclass
+# fields come in reverse MRO order): config.yaml and --help-config list it first as before.
+@dataclass
+class SACConfig(SACCoreConfig, _EmbeddingSize):
+    """SAC's hyperparameters (docs/method.md, "Hyperparameters")."""
+
+    def validate(self) -> None:
+        if self.embedding_size < 1:
+            raise ValueError(f"impossible value for agent.embedding_size: "
+                             f"{self.embedding_size}")
+        super().validate()
 
 
 def soft_td_target(reward: torch.Tensor, not_done: torch.Tensor, discount: float,
@@ -90,7 +107,7 @@ class SAC(Agent):
     """The SAC core. Subclasses build their representation in `__init__`, then call
     `build_sac`, then build their own targets and optimisers."""
 
-    config: SACConfig
+    config: SACCoreConfig  # SACConfig but for agents that size the heads themselves
 
     def build_sac(self, init: Iterable[nn.Module] = (),
                   critic_trains: Iterable[nn.Parameter] = (),

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from alda.agents.base import fused_optimizer
-from alda.agents.sac import SAC, SACConfig
+from alda.agents.sac import SAC, SACCoreConfig
 from alda.config import option
 from alda.replay import Batch
 
@@ -75,8 +76,14 @@ def dequantised_target(obs: torch.Tensor, bits: int = 5) -> torch.Tensor:
 
 
 @dataclass
-class SACAEConfig(SACConfig):
-    # Source of every value: denisyarats/pytorch_sac_ae, train.py defaults.
+class SACAEConfig(SACCoreConfig):
+    # Source of every value: denisyarats/pytorch_sac_ae, train.py defaults. No
+    # embedding_size: each head reads its own feature_dim-wide readout (the release's
+    # encoder_feature_dim), which is what the SAC core's projections map to.
+    dead_keys: ClassVar[dict[str, str]] = {
+        "embedding_size": "sac_ae's heads read feature_dim-wide readouts (the release's "
+                          "encoder_feature_dim), so embedding_size never sized anything"}
+
     feature_dim: int = option(50, "width of each head's readout of the conv features "
                               "(encoder_feature_dim)")
     num_filters: int = option(32, "filters of each conv layer")
@@ -101,7 +108,7 @@ class SACAE(SAC):
     config_class = SACAEConfig
     config: SACAEConfig
     conv_stacks = ("encoder", "decoder")
-    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16")
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
                  config: SACAEConfig | None = None):

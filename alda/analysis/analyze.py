@@ -408,7 +408,7 @@ def _reconstructions(agent: Agent, data: dict[str, Any], read: str, title: str, 
                      summary: dict[str, Any]) -> list[str]:
     """reconstructions.png (8 frames beside what their latents decode to) and the PSNR of
     every frame's reconstruction (`psnr_db`)."""
-    from alda.analysis.analyze import figures as figures
+    from alda.analysis import figures
 
     idx = np.linspace(0, len(data["images"]) - 1, 8).astype(int)
     decoded = decode(agent, data[read])  # once: the figure shows 8 of them
@@ -424,7 +424,7 @@ def _state_correlation(data: dict[str, Any], read: str, title: str, out: Path,
                        summary: dict[str, Any]) -> list[str]:
     """state_correlation.csv/.png: the Pearson correlation of each latent with each state
     variable; adds each latent's largest |correlation| and the encoder's output range."""
-    from alda.analysis.analyze import figures as figures
+    from alda.analysis import figures
 
     names, s = data["state_names"], data["states"]
     zc, sc = data[read] - data[read].mean(0), s - s.mean(0)
@@ -484,7 +484,7 @@ def _state_probe_part(data: dict[str, Any], out: Path, summary: dict[str, Any]) 
 def _trajectories(env: Any, data: dict[str, Any], read: str, title: str,
                   out: Path) -> list[str]:
     """latent_trajectories.png: the latents beside the state over the first episode."""
-    from alda.analysis.analyze import figures as figures
+    from alda.analysis import figures
 
     first = data["episodes"] == 0
     repeat = int(getattr(getattr(env, "unwrapped", env), "action_repeat", 1))
@@ -516,7 +516,7 @@ def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.n
     """MIG, DCI and SAP of each suite's latents against the physical factors of the
     frames they show (one per degree of freedom, alda.analysis.disentanglement.physical_factors),
     for the encoder's output and, where there is one, the latent model's."""
-    from alda.analysis.analyze import figures as figures
+    from alda.analysis import figures
     from alda.analysis.disentanglement import evaluate, physical_factors
 
     factor_names, factors = physical_factors(names, states, episodes)
@@ -556,7 +556,7 @@ def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.n
 def _association_parts(agent: Agent, data: dict[str, Any], views: dict[str, dict], suite: str,
                        at: str, out: Path, summary: dict[str, Any]) -> list[str]:
     """Codebook usage, traversals and the association at work in each suite."""
-    from alda.analysis.analyze import figures as figures
+    from alda.analysis import figures
 
     files = []
     codebook = agent.latent_model().codebook.detach().float().cpu().numpy()

@@ -20,15 +20,16 @@ from alda.errors import AldaError
 
 def _train(args: argparse.Namespace) -> int:
     from alda.run.loop import Trainer, make_config, resume_config
+    from alda.run.summary import finish_run
 
     if args.help_config:
         from alda.agents import agent_class
-        from alda.config import EnvConfig, SpeedConfig, TrainConfig, describe
+        from alda.config import EnvConfig, SpeedConfig, TrainConfig, describe, preset_help
 
         name = args.agent or (make_config(args.config).agent_name if args.config else "alda")
         lines = ["agent_name = " + repr(name), *describe(EnvConfig, "env"),
                  *describe(TrainConfig, "train"), *describe(SpeedConfig, "speed"),
-                 *describe(agent_class(name).config_class, "agent")]
+                 *describe(agent_class(name).config_class, "agent"), *preset_help()]
         print("\n".join(lines))
         return 0
     if args.resume:
@@ -53,8 +54,12 @@ def _train(args: argparse.Namespace) -> int:
         print(f"alda: training {cfg.agent_name} on {cfg.env.task} for {cfg.train.steps} steps "
               f"-> {out}", flush=True)
         trainer = Trainer(cfg, out, force=args.force)
-    summary = trainer.run()
-    return 3 if summary.get("stopped") else 0
+    with trainer:  # the run directory held to the end of its summary
+        outcome = trainer.run()
+        if outcome["stopped"]:
+            return 3
+        finish_run(cfg, trainer.run_dir, outcome, trainer.agent, trainer.env, trainer.evaluator)
+    return 0
 
 
 def _load(args: argparse.Namespace):
@@ -174,7 +179,7 @@ def _compare(args: argparse.Namespace) -> int:
     labels = args.labels.split(",") if args.labels else [Path(r).name for r in args.runs]
     if len(labels) != len(args.runs):
         raise AldaError(f"--labels has {len(labels)} names for {len(args.runs)} runs")
-    from alda.report.build import check_one_task, load_run
+    from alda.report.runs import check_one_task, load_run
 
     runs = {}
     for label, run in zip(labels, args.runs):
@@ -225,7 +230,8 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from alda.report.build import find_runs, load_run, parse_reference, report
+    from alda.report.command import parse_reference, report
+    from alda.report.runs import find_runs, load_run
     from alda.run.logs import check_output
 
     by = [k for k in (args.by or "").split(",") if k]
@@ -461,7 +467,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("alda: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

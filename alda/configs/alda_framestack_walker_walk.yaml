@@ -1,22 +1,4 @@
-# ALDA (framestack), the appendix's ablation, on walker-walk: encoder and decoder on the
-# 9-channel stack, no history encoder. Every value as SAC+ALDA's walker_walk preset
-# (docs/method.md).
+# ALDA (framestack), the appendix's ablation, on walker-walk: the task preset
+# tasks/walker_walk.yaml with the agent's keys (agents/alda_framestack.yaml).
+task_preset: walker_walk
 agent_name: alda_framestack
-env:
-  task: walker-walk
-  action_repeat: null  # paper default: 2 for finger-spin, 4 otherwise
-  frame_stack: 3
-  image_size: 64  # the paper's frame size for every agent of the comparison
-train:  # the comparison's protocol for every agent (docs/method.md, "Training protocol")
-  steps: 500000
-  seed_steps: 1000
-  batch_size: 128
-  buffer_capacity: 1000000
-  eval_every: 10000
-  eval_episodes: 10
-  eval_suites: [train, color_hard, distracting_cs]
-  checkpoint_every: 50000
-agent:
-  beta: 100.0
-  num_latents: 12
-  values_per_latent: 12

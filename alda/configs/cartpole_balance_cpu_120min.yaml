@@ -20,7 +20,6 @@ train:
   buffer_capacity: 100000
   eval_every: 5000
   eval_episodes: 10
-  eval_suites: [train, color_hard, distracting_cs]
   eval_workers: 2
   checkpoint_every: 2500
   log_every: 250

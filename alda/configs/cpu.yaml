@@ -18,7 +18,6 @@ train:
   buffer_capacity: 100000
   eval_every: 500
   eval_episodes: 2
-  eval_suites: [train, color_hard, distracting_cs]
   checkpoint_every: 500
   log_every: 100
   analysis_frames: 300

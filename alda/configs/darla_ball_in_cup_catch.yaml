@@ -1,5 +1,4 @@
-# DARLA on ball_in_cup-catch: darla_walker_walk's values (each with its source there); the task is the
-# only change (action repeat follows it: 2 on finger-spin, 4 otherwise).
-base: darla_walker_walk
-env:
-  task: ball_in_cup-catch
+# DARLA on ball_in_cup-catch at the paper's scale: the task preset tasks/ball_in_cup_catch.yaml with
+# DARLA's keys (agents/darla.yaml, each with its source).
+task_preset: ball_in_cup_catch
+agent_name: darla

@@ -1,5 +1,4 @@
-# DARLA on cartpole-balance: darla_walker_walk's values (each with its source there); the task is the
-# only change (action repeat follows it: 2 on finger-spin, 4 otherwise).
-base: darla_walker_walk
-env:
-  task: cartpole-balance
+# DARLA on cartpole-balance at the paper's scale: the task preset tasks/cartpole_balance.yaml with
+# DARLA's keys (agents/darla.yaml, each with its source).
+task_preset: cartpole_balance
+agent_name: darla

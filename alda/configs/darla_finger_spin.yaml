@@ -1,5 +1,4 @@
-# DARLA on finger-spin: darla_walker_walk's values (each with its source there); the task is the
-# only change (action repeat follows it: 2 on finger-spin, 4 otherwise).
-base: darla_walker_walk
-env:
-  task: finger-spin
+# DARLA on finger-spin at the paper's scale: the task preset tasks/finger_spin.yaml with
+# DARLA's keys (agents/darla.yaml, each with its source).
+task_preset: finger_spin
+agent_name: darla

@@ -1,5 +1,4 @@
-# RePo on ball_in_cup-catch: repo_walker_walk's values (each with its source there); the task is the
-# only change (action repeat follows it: 2 on finger-spin, 4 otherwise).
-base: repo_walker_walk
-env:
-  task: ball_in_cup-catch
+# RePo on ball_in_cup-catch at the paper's scale: the task preset tasks/ball_in_cup_catch.yaml with
+# RePo's keys (agents/repo.yaml, each with its source and where it differs from the release).
+task_preset: ball_in_cup_catch
+agent_name: repo

@@ -1,5 +1,4 @@
-# RePo on finger-spin: repo_walker_walk's values (each with its source there); the task is the
-# only change (action repeat follows it: 2 on finger-spin, 4 otherwise).
-base: repo_walker_walk
-env:
-  task: finger-spin
+# RePo on finger-spin at the paper's scale: the task preset tasks/finger_spin.yaml with
+# RePo's keys (agents/repo.yaml, each with its source and where it differs from the release).
+task_preset: finger_spin
+agent_name: repo

@@ -1,34 +1,4 @@
-# SAC+AE (Yarats et al. 2021) on walker-walk. Every agent value: denisyarats/pytorch_sac_ae
-# train.py defaults; frames 64x64 as for every agent here (the release uses 84x84).
+# SAC+AE on walker-walk: the task preset tasks/walker_walk.yaml with SAC+AE's keys
+# (agents/sac_ae.yaml, each with its source).
+task_preset: walker_walk
 agent_name: sac_ae
-env:
-  task: walker-walk
-  action_repeat: null  # paper default: 2 for finger-spin, 4 otherwise
-  frame_stack: 3
-  image_size: 64  # the paper's frame size for every agent of the comparison
-train:  # the comparison's protocol for every agent (docs/method.md, "Training protocol")
-  steps: 500000
-  seed_steps: 1000
-  batch_size: 128
-  buffer_capacity: 1000000
-  eval_every: 10000
-  eval_episodes: 10
-  eval_suites: [train, color_hard, distracting_cs]
-  checkpoint_every: 50000
-agent:
-  feature_dim: 50              # train.py --encoder_feature_dim 50
-  num_filters: 32              # --num_filters 32
-  num_layers: 4                # --num_layers 4
-  hidden_dim: 1024             # --hidden_dim 1024
-  encoder_lr: 0.001            # --encoder_lr 1e-3
-  decoder_lr: 0.001            # --decoder_lr 1e-3
-  decoder_weight_decay: 1.0e-7  # --decoder_weight_lambda 1e-7
-  latent_l2_weight: 1.0e-6     # --decoder_latent_lambda 1e-6
-  decoder_update_freq: 1       # --decoder_update_freq 1
-  actor_update_freq: 2         # --actor_update_freq 2
-  target_update_freq: 2        # --critic_target_update_freq 2
-  critic_tau: 0.01             # --critic_tau 0.01
-  encoder_tau: 0.05            # --encoder_tau 0.05
-  init_temperature: 0.1        # --init_temperature 0.1
-  alpha_lr: 0.0001             # --alpha_lr 1e-4
-  alpha_beta1: 0.5             # --alpha_beta 0.5

@@ -1,35 +1,5 @@
-# SVEA (Hansen et al. 2021) on walker-walk. Every agent value: the DMControl
-# Generalization Benchmark's src/arguments.py (svea); frames 64x64 as for every agent here
-# (the benchmark uses 84x84). The overlay needs a folder of images: give
+# SVEA on walker-walk: the task preset tasks/walker_walk.yaml with SVEA's keys
+# (agents/svea.yaml, each with its source). The overlay needs a folder of images: give
 # agent.overlay_images=PATH/TO/places365 (the paper's), or agent.augmentation=conv.
+task_preset: walker_walk
 agent_name: svea
-env:
-  task: walker-walk
-  action_repeat: null  # paper default: 2 for finger-spin, 4 otherwise
-  frame_stack: 3
-  image_size: 64  # the paper's frame size for every agent of the comparison
-train:  # the comparison's protocol for every agent (docs/method.md, "Training protocol")
-  steps: 500000
-  seed_steps: 1000
-  batch_size: 128
-  buffer_capacity: 1000000
-  eval_every: 10000
-  eval_episodes: 10
-  eval_suites: [train, color_hard, distracting_cs]
-  checkpoint_every: 50000
-agent:
-  augmentation: overlay   # the ALDA paper's SVEA row: random overlay with Places365
-  num_shared_layers: 11   # --num_shared_layers 11
-  num_filters: 32         # --num_filters 32
-  embedding_size: 100     # --projection_dim 100
-  hidden_dim: 1024        # --hidden_dim 1024
-  svea_alpha: 0.5         # --svea_alpha 0.5
-  svea_beta: 0.5          # --svea_beta 0.5
-  shift_pad: 4            # sample_drq: random shift of 4 pixels
-  actor_update_freq: 2    # --actor_update_freq 2
-  target_update_freq: 2   # --critic_target_update_freq 2
-  critic_tau: 0.01        # --critic_tau 0.01
-  encoder_tau: 0.05       # --encoder_tau 0.05
-  init_temperature: 0.1   # --init_temperature 0.1
-  alpha_lr: 0.0001        # --alpha_lr 1e-4
-  alpha_beta1: 0.5        # --alpha_beta 0.5

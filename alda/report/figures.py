@@ -20,17 +20,6 @@ from typing import Any
 
 import numpy as np
 
-from alda.report.build import (
-    Run,
-    centre_name,
-    curve,
-    finals_past,
-    on_suite,
-    random_return,
-    return_range,
-    suites_of,
-    write_atomic,
-)
 from alda.report.curves import (
     RANDOM_COLOUR,
     REFERENCE_COLOUR,
@@ -39,6 +28,10 @@ from alda.report.curves import (
     pyplot,
     steps_axis,
 )
+from alda.report.output import write_atomic
+from alda.report.runs import Run, on_suite, random_return, return_range, suites_of
+from alda.report.statistics import centre_name
+from alda.report.tables import curve, finals_past
 
 COLUMNS = 3  # panels a row at most: readable at page width
 FEW_STEPS = 2  # a suite evaluated at this many common steps or fewer is drawn as points

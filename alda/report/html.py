@@ -38,6 +38,7 @@ from typing import Any
 from urllib.parse import quote
 
 from alda.errors import AldaError
+from alda.report.output import write_atomic, write_text
 
 # The figures a run's page shows, in this order, with what each is; any other PNG of its
 # analysis/ follows, by name.
@@ -333,8 +334,6 @@ def markdown_html(lines: Sequence[str], out: Path) -> tuple[str, list[tuple[int,
 
 
 def _copy(src: Path, dest: Path) -> None:
-    from alda.report.build import write_atomic
-
     dest.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(dest, lambda tmp: shutil.copyfile(src, tmp))
 
@@ -477,8 +476,6 @@ def write_html(out: Path, runs: Sequence[Any], groups: dict[str, dict[str, list[
                ) -> Path:
     """OUT/index.html (report.md's `lines`, the compare view, the runs) and a page per run,
     OUT/runs/<run>/index.html, with its figures copied beside it; returns index.html."""
-    from alda.report.build import write_text
-
     out = Path(out)
     taken: set[str] = set()
     slugs: dict[str, str] = {}

@@ -1,5 +1,16 @@
-"""`alda report`'s headline tables, computed from the run directories alone.
+"""`alda report`'s tables, computed from the run directories alone (each a list of rows;
+the overview's and retention's CSV and report.md lines are written here too).
 
+- Final returns (`final_table`): per task, agent and suite, the runs' returns at the last
+  environment step every run of the group evaluated on that suite (its "at step"), so
+  runs stopped by a time limit at different steps are compared at one step, and their
+  `interval`; each run's own last evaluation and its step beside them. Step 0 (the
+  untrained agent) does not count as a common step: where the runs share no evaluated
+  step past it (as for a shifted suite evaluated only at the start and at each run's
+  end), each run's last evaluation is used and the row says so.
+- With --versus (`versus_table`), per task and suite that group's final return minus each
+  other group's, `difference`'s interval, its p-value and that p-value Holm-adjusted over
+  the family of every comparison.
 - The overview (`overview_table`: overview.csv and report.md): per task, agent and suite
   the final return of `final_table` (the mean over runs with its 95% t-interval below 5
   runs, the IQM with its bootstrap CI from 5, and n), and beside them the levels to read
@@ -9,6 +20,12 @@
 - Retention (`retention_table`: retention.csv and report.md): per agent and shifted
   suite, each run's shifted return over its own `train` return at one step, and the
   `interval` of those ratios over runs.
+- Disentanglement (`disentanglement_table`): each metric's mean and sample std over the
+  runs that have a number for it (cells of "n/a", "nan" or other non-numbers are skipped
+  and n is counted per metric) and, where the CSVs have a `frames` column, the frame counts
+  (min-max), on which MIG's estimate depends.
+- The curves' bands (`curve`, `finals_past`): `interval` over runs at each environment step
+  every run evaluated, and the runs' last evaluations past the last such step.
 
 An interval is drawn and tabled cut at the task's `return_range` ([0, 1000]: the mean
 of returns that lie there lies there too, so the cut interval holds it at least as often),
@@ -27,17 +44,182 @@ from typing import Any
 
 import numpy as np
 
-from alda.report.build import (
+from alda.analysis.disentanglement import METRICS
+from alda.errors import AldaError
+from alda.report.output import write_text
+from alda.report.runs import Run, on_suite, random_return, return_range, suites_of
+from alda.report.statistics import (
     HOLM_LEVEL,
-    Run,
+    MIN_BOOTSTRAP,
     centre_name,
+    difference,
+    difference_p,
+    holm,
     interval,
-    on_suite,
-    random_return,
-    return_range,
-    suites_of,
-    write_text,
+    interval_label,
+    iqm,
+    sample_std,
+    separation,
 )
+
+
+def curve(runs: list[Run], suite: str, reps: int = 2000, seed: int = 0
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
+    """Environment steps (agent step x action repeat, so runs of different action repeats
+    line up) at which every run that evaluated `suite` did, and there `interval` over those
+    runs: its centre, lower and upper bounds, and its label (n is the same at every step)."""
+    runs = on_suite(runs, suite)
+    by_env_step = [r.env_evals(suite) for r in runs]
+    common = sorted(set.intersection(*(set(e) for e in by_env_step))) if runs else []
+    centre, lo, hi = [], [], []
+    for step in common:
+        c, a, b, _ = interval([e[step] for e in by_env_step], reps, seed)
+        centre.append(c)
+        lo.append(a)
+        hi.append(b)
+    return (np.array(common), np.array(centre), np.array(lo), np.array(hi),
+            interval_label(len(runs)))
+
+
+def finals_past(runs: list[Run], suite: str, last_common: int) -> list[tuple[int, float]]:
+    """(environment step, return) of each run's last evaluation on `suite` that lies past
+    `last_common`, the curve's last common step: runs stopped by a time limit end at
+    different steps, so their last evaluations are drawn one by one."""
+    out = []
+    for r in runs:
+        final = r.final(suite)
+        if final is not None and final[0] * r.action_repeat > last_common:
+            out.append((final[0] * r.action_repeat, final[1]))
+    return out
+
+
+def final_table(groups: dict[str, dict[str, list[Run]]], reps: int = 2000, seed: int = 0
+                ) -> list[dict[str, Any]]:
+    """A row per task, agent and suite, over the runs that evaluated the suite: their
+    returns at the last environment step past 0 all of them evaluated (`at_step`; None where
+    they share none, and then each run's last evaluation), `interval` of those returns (centre,
+    low, high, label), IQM, mean and sample std, and each run's own last evaluation and its
+    environment step."""
+    rows = []
+    for task, agents in groups.items():
+        for agent, runs in agents.items():
+            for suite in suites_of(runs):
+                suite_runs = on_suite(runs, suite)
+                if not suite_runs:
+                    continue
+                by_env_step = [r.env_evals(suite) for r in suite_runs]
+                last_steps = [max(e) for e in by_env_step]
+                last_returns = [e[s] for e, s in zip(by_env_step, last_steps)]
+                # Step 0 is the untrained agent, not a final: a shifted suite evaluated
+                # only at the start and at each run's end shares nothing past it.
+                common = set.intersection(*(set(e) for e in by_env_step)) - {0}
+                at_step = max(common) if common else None
+                if at_step is not None:
+                    values, steps = [e[at_step] for e in by_env_step], [at_step] * len(by_env_step)
+                else:
+                    values, steps = last_returns, last_steps
+                centre, lo, hi, label = interval(values, reps, seed)
+                n = len(values)
+                rows.append({"task": task, "agent": agent, "suite": suite, "runs": n,
+                             "n": n, "at_step": at_step, "centre": centre_name(n),
+                             "value": centre, "low": lo, "high": hi, "interval": label,
+                             "iqm": iqm(np.array(values)),
+                             "mean": float(np.mean(values)), "std": sample_std(values),
+                             "values": [float(v) for v in values],
+                             "finals": [round(float(v), 1) for v in values], "steps": steps,
+                             "last_returns": [round(float(v), 1) for v in last_returns],
+                             "last_steps": last_steps,
+                             "paths": [str(r.path) for r in suite_runs]})
+    return rows
+
+
+def versus_table(finals: list[dict[str, Any]], versus: str, reps: int = 2000,
+                 seed: int = 0) -> list[dict[str, Any]]:
+    """Per task and suite, `versus`'s final return minus each other agent's (`final_table`
+    rows: each group's returns at its own "at step"), `difference`'s centre, interval and
+    label, and `separation` of the interval; `difference_p`'s p-value and test, and over
+    the family of every row with a test (all tasks, suites and agents) its `holm`-adjusted
+    p-value and what it separates at HOLM_LEVEL (`separation_holm`)."""
+    by_key = {(r["task"], r["suite"], r["agent"]): r for r in finals}
+    rows = []
+    for r in finals:
+        mine = by_key.get((r["task"], r["suite"], versus))
+        if r["agent"] == versus or mine is None:
+            continue
+        centre, lo, hi, label = difference(mine["values"], r["values"], reps, seed)
+        # The statistic the difference is of: IQMs only where both groups have 5 runs.
+        stat = "iqm" if min(mine["n"], r["n"]) >= MIN_BOOTSTRAP else "mean"
+        rows.append({"task": r["task"], "suite": r["suite"], "versus": versus,
+                     "agent": r["agent"], "n_versus": mine["n"], "n_agent": r["n"],
+                     "at_step_versus": mine["at_step"], "at_step_agent": r["at_step"],
+                     "versus_value": mine[stat], "agent_value": r[stat],
+                     "statistic": stat.upper() if stat == "iqm" else stat,
+                     "value": centre, "low": lo, "high": hi, "interval": label,
+                     "separation": separation(lo, hi),
+                     **dict(zip(("p", "p_test"),
+                                difference_p(mine["values"], r["values"], reps, seed)))})
+    family = sum(math.isfinite(r["p"]) for r in rows)
+    for r, adjusted in zip(rows, holm([r["p"] for r in rows])):
+        r["p_holm"] = adjusted
+        r["family"] = family
+        if not math.isfinite(adjusted):
+            r["separation_holm"] = "no test"
+        elif adjusted >= HOLM_LEVEL:
+            r["separation_holm"] = "not separated"
+        else:
+            r["separation_holm"] = "above" if r["value"] > 0 else "below"
+    return rows
+
+
+def check_versus(groups: dict[str, dict[str, list[Run]]], versus: str) -> None:
+    """`--versus` names a group some task has; else one error listing the groups."""
+    names = sorted({a for agents in groups.values() for a in agents})
+    if versus not in names:
+        raise AldaError(f"--versus {versus}: no group of that name among these runs; the "
+                        f"groups are: {', '.join(names)}")
+
+
+def number(cell: Any) -> float | None:
+    """A finite float from a CSV cell, or None ("n/a", "nan", empty, any other text)."""
+    try:
+        value = float(cell)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def disentanglement_table(groups: dict[str, dict[str, list[Run]]]) -> list[dict[str, Any]]:
+    """Per task, agent, suite and latent kind, over the runs that have
+    analysis/disentanglement.csv: the number of runs, and for each metric the mean, the
+    sample std (nan for one value) and the number of runs with a number for it (`<m>_std`,
+    `<m>_n`); with a `frames` column, the frame counts' range (`frames_min`, `frames_max`,
+    else None)."""
+    rows = []
+    for task, agents in groups.items():
+        for agent, runs in agents.items():
+            acc: dict[tuple[str, str], list[tuple[Run, dict[str, str]]]] = defaultdict(list)
+            for r in runs:
+                for row in r.disentanglement:
+                    acc[(row.get("suite") or "?", row.get("latents") or "?")].append((r, row))
+            for (suite, kind), items in acc.items():
+                out: dict[str, Any] = {"task": task, "agent": agent, "suite": suite,
+                                       "latents": kind,
+                                       "runs": len({str(r.path) for r, _ in items})}
+                for m in METRICS:
+                    values = [v for v in (number(row.get(m)) for _, row in items)
+                              if v is not None]
+                    out[m] = float(np.mean(values)) if values else float("nan")
+                    out[f"{m}_std"] = sample_std(values)
+                    out[f"{m}_n"] = len(values)
+                frames = [v for v in (number(row.get("frames")) for _, row in items)
+                          if v is not None]
+                out["frames_min"] = int(min(frames)) if frames else None
+                out["frames_max"] = int(max(frames)) if frames else None
+                out["paths"] = sorted({str(r.path) for r, _ in items})
+                rows.append(out)
+    return rows
+
+
 
 
 def clip(low: float, high: float, task: str) -> tuple[float, float, bool]:

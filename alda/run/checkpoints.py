@@ -3,33 +3,33 @@ resumes from the newest good one, and how a stop signal ends a run with one (the
 protocol's "checkpoint" and "resume", docs/reliability.md). The files themselves (atomic
 writes, checksums, which ones are kept) are alda/run/checkpoint_files.py's.
 
-A checkpoint holds the networks, the optimisers, the random generators, the loop's
-`TrainState` and, when `train.save_buffer`, a manifest of the replay's chunks
-(alda/run/replay_chunks.py). The resume is exact: at an episode end, inside an episode (its
-actions are replayed from its seeded reset and the simulator state checked bit for bit)
-and inside the pre-training phase (the phase goes on at its next update, with the action
-of the step it runs in).
+A checkpoint holds the parts of a run's state (`CheckpointParts`), each of which saves and
+restores itself (`state_dict` / `load_state_dict`, the agent's `train_state` /
+`load_train_state`): the networks and optimisers, the random generators, the loop's
+counters, the episode in progress and, when `train.save_buffer`, a manifest of the replay's
+chunks (alda/run/replay_chunks.py). The resume is exact: at an episode end, inside an
+episode (its actions are replayed from its seeded reset and the simulator state checked
+bit for bit) and inside the pre-training phase (the phase goes on at its next update, with
+the action of the step it runs in).
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import errno
 import shutil
 import signal
 import threading
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
-import torch
+from typing import Any, Protocol
 
 from alda.agents import agent_origin, ensure_from_record
-from alda.config import to_dict
+from alda.agents.base import Agent
+from alda.config import Config, to_dict
 from alda.errors import AldaError, resume_command
-from alda.run import rng
+from alda.replay import ReplayBuffer
 from alda.run.checkpoint_files import CheckpointDir
 from alda.run.directory import (
     changed_keys,
@@ -43,9 +43,6 @@ from alda.run.divergence import check_parameters
 from alda.run.logs import CSVLog, DamagedRow
 from alda.run.replay_chunks import ReplayStore, read_manifest, write_manifest
 
-if TYPE_CHECKING:
-    from alda.run.loop import Trainer, TrainLog
-
 LOGS = ("train.csv", "eval.csv", "pretrain.csv")  # what a resume truncates to its step
 
 
@@ -56,11 +53,6 @@ class ForeignCheckpoint(AldaError):
     def __init__(self, why: str, refusal: str):
         super().__init__(why)
         self.refusal = refusal
-
-
-def _describe_step(d: DamagedRow) -> str:
-    step = d.step()
-    return f"the row of step {step}" if step is not None else f"a row after step {d.after}"
 
 
 def _kept(name: str, d: DamagedRow, saved: dict[str, Any]) -> bool:
@@ -102,18 +94,58 @@ def handling_stop_signals(handler: Callable[[int, Any], None]) -> Iterator[None]
             signal.signal(s, h)
 
 
-class RunCheckpoints:
-    """The checkpoints of `trainer`'s run (`RUN/checkpoints/`, with the replay's chunks in
-    `RUN/replay/`): writing them, resuming from them, stopping on SIGTERM or SIGINT.
-    Reads the trainer's config, agent, environment, replay, random generator and state."""
+class Stateful(Protocol):
+    """A part of a run's state that saves itself into a checkpoint and restores itself
+    from one (its own keys of the checkpoint's flat dict)."""
 
-    def __init__(self, trainer: Trainer):
-        t = trainer.cfg.train
-        self.trainer = trainer
-        self.files = CheckpointDir(trainer.run_dir / "checkpoints", t.keep_checkpoints)
-        self.replay_store = ReplayStore(trainer.run_dir / "replay")
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, saved: dict[str, Any]) -> Any: ...
+
+
+@dataclass
+class CheckpointParts:
+    """What a checkpoint holds, part by part: the agent's networks and optimisers (its
+    `train_state`), the replay (through the run's chunk store, RUN/replay/), the random
+    generators (alda/run/rng.py's `Generators`), the loop's counters (its `TrainState`)
+    and the episode in progress (its `Episode`)."""
+
+    agent: Agent
+    replay: ReplayBuffer
+    generators: Stateful
+    counters: Stateful
+    episode: Stateful
+
+
+def import_run_agent(run_dir: Path, agent_name: str) -> None:
+    """Before a resumed run's agent is built: it must be registered (built in, an entry
+    point, or --import) as the class its meta.json records; nothing the run directory
+    names is imported (alda/agents/__init__.py, ensure_from_record)."""
+    recorded = read_metadata(run_dir).get("agent")
+    ensure_from_record({**(recorded if isinstance(recorded, dict) else {}),
+                        "agent_name": agent_name}, f"run {run_dir}")
+
+
+def check_precision(run_dir: Path, precision: str, why: str) -> None:
+    """A warning when the run continues in another precision than it started in."""
+    started = read_metadata(run_dir).get("precision", precision)
+    if started != precision:
+        print(f"alda: warning: this run started in {started} and continues in "
+              f"{precision} on this machine ({why}); resume with speed.precision="
+              f"{started} to keep it", flush=True)
+
+
+class RunCheckpoints:
+    """The checkpoints of the run in `run_dir` (`RUN/checkpoints/`, with the replay's
+    chunks in `RUN/replay/`): writing them from `parts`, resuming `parts` from them,
+    stopping on SIGTERM or SIGINT."""
+
+    def __init__(self, cfg: Config, run_dir: Path, parts: CheckpointParts,
+                 quiet: bool = False):
+        self.cfg, self.run_dir, self.parts, self.quiet = cfg, Path(run_dir), parts, quiet
+        self.files = CheckpointDir(self.run_dir / "checkpoints", cfg.train.keep_checkpoints)
+        self.replay_store = ReplayStore(self.run_dir / "replay")
         self.stop_signal: int | None = None  # the signal received (or a test's stand-in)
-        self._saved_episode: dict[str, Any] | None = None  # resuming inside an episode
 
     @property
     def dir(self) -> Path:
@@ -121,36 +153,26 @@ class RunCheckpoints:
 
     # ---------------------------------------------------------------- writing
     def state_dict(self) -> dict[str, Any]:
-        """What the checkpoint of this moment holds."""
-        tr = self.trainer
-        state = {"agent_name": tr.cfg.agent_name, **agent_origin(type(tr.agent)),
-                 "config": to_dict(tr.cfg),
-                 "obs_shape": list(tr.env.observation_space.shape),
-                 "action_dim": tr.action_dim, "agent": tr.agent.train_state(),
-                 **{k: v for k, v in dataclasses.asdict(tr.state).items() if k != "elapsed"},
-                 "elapsed": tr.elapsed(), **rng.capture(tr.rng)}
-        if tr.state.episode_actions:  # mid-episode: what the resume replays and checks
-            state["episode_obs"] = torch.from_numpy(np.ascontiguousarray(tr.obs))
-            state["simulator_state"] = torch.from_numpy(tr.env.simulator_state())
-            state["agent_episode"] = tr.agent.episode_state()
-        return state
+        """What the checkpoint of this moment holds: which run's it is, then each part's
+        own keys (the replay's manifest is added by `save`)."""
+        p, cfg = self.parts, self.cfg
+        return {"agent_name": cfg.agent_name, **agent_origin(type(p.agent)),
+                "config": to_dict(cfg), "obs_shape": list(p.agent.obs_shape),
+                "action_dim": p.agent.action_dim, "agent": p.agent.train_state(),
+                **p.counters.state_dict(), **p.episode.state_dict(),
+                **p.generators.state_dict()}
 
     def save(self) -> Path:
         """Checkpoint the run: the replay's new chunk and manifest first, then the
         checkpoint file, which only exists once everything it lists is complete."""
-        tr = self.trainer
-        check_parameters(tr.agent, tr.state.step)
-        step = tr.state.step
-        path = self.files.dir / f"step_{step:09d}.pt"
         state = self.state_dict()
+        step = state["step"]
+        check_parameters(self.parts.agent, step)
+        path = self.files.dir / f"step_{step:09d}.pt"
         chunks_before = list(self.replay_store.chunks)
         try:
-            if tr.cfg.train.save_buffer:
-                manifest = self.replay_store.sync(tr.replay)
-                manifest_path = path.with_name(path.stem + ".replay.json")
-                self.files.dir.mkdir(parents=True, exist_ok=True)
-                state["replay_manifest"] = {"file": manifest_path.name,
-                                            "sha256": write_manifest(manifest_path, manifest)}
+            if self.cfg.train.save_buffer:
+                state["replay_manifest"] = self._save_replay(path)
             saved = self.files.save(step, state)
         except OSError as exc:
             if exc.errno != errno.ENOSPC:
@@ -160,112 +182,97 @@ class RunCheckpoints:
         self.replay_store.collect_garbage(self.files.manifests())
         return saved
 
-    def check_disk(self) -> None:
-        """Before a new run: room for its replay and its kept checkpoints, or AldaError
-        saying how much is missing (alda/run/directory.py)."""
-        tr, t = self.trainer, self.trainer.cfg.train
-        model_bytes = sum(p.numel() * 4 for p in tr.agent.parameters()) * 3  # + Adam
-        interval = min(t.checkpoint_every + tr.env.max_agent_steps, tr.replay.capacity)
-        check_disk(tr.run_dir, tr.replay.planned_bytes(), model_bytes,
-                   t.keep_checkpoints, t.save_buffer,
-                   int(interval * tr.replay.bytes_per_transition()))
+    def _save_replay(self, path: Path) -> dict[str, str]:
+        """The replay's part of the checkpoint at `path`: its new chunks and the manifest
+        listing them (beside the checkpoint), by name and checksum."""
+        manifest = self.replay_store.sync(self.parts.replay)
+        manifest_path = path.with_name(path.stem + ".replay.json")
+        self.files.dir.mkdir(parents=True, exist_ok=True)
+        return {"file": manifest_path.name, "sha256": write_manifest(manifest_path, manifest)}
 
-    def save_in_phase(self) -> Path:
-        """A checkpoint inside the pre-training phase: it resumes in the phase, as a stop
-        does, so it records whether the newest stored frame is this episode's reset frame;
-        the flag is only the checkpoint's: this process goes on with its episode."""
-        s, replay = self.trainer.state, self.trainer.replay
-        kept, s.obs_in_replay = s.obs_in_replay, replay.newest_is_episode_start()
-        path = self.save()
-        s.obs_in_replay = kept
-        return path
+    def check_disk(self, episode_steps: int) -> None:
+        """Before a new run: room for its replay and its kept checkpoints (a checkpoint
+        every `checkpoint_every` steps at the next episode end, `episode_steps` long), or
+        AldaError saying how much is missing (alda/run/directory.py)."""
+        t, replay = self.cfg.train, self.parts.replay
+        model_bytes = sum(p.numel() * 4 for p in self.parts.agent.parameters()) * 3  # + Adam
+        interval = min(t.checkpoint_every + episode_steps, replay.capacity)
+        check_disk(self.run_dir, replay.planned_bytes(), model_bytes,
+                   t.keep_checkpoints, t.save_buffer,
+                   int(interval * replay.bytes_per_transition()))
 
     def _disk_full(self, step: int) -> AldaError:
         """Clean up the partial checkpoint and say how much space the next one needs."""
-        tr = self.trainer
+        replay, run_dir = self.parts.replay, self.run_dir
         self.files.remove_temporary()
         self.replay_store.collect_garbage(self.files.manifests())
         done = self.replay_store.chunks[-1]["end"] if self.replay_store.chunks else 0
-        new_frames = max(tr.replay.total - max(done - 1, 0), 0)
+        new_frames = max(replay.total - max(done - 1, 0), 0)
         kept = self.files.paths()
         model = kept[-1].stat().st_size if kept else sum(
-            p.numel() * 4 * 3 for p in tr.agent.parameters())
-        need = int(new_frames * tr.replay.bytes_per_transition() + model)
-        free = shutil.disk_usage(tr.run_dir).free
+            p.numel() * 4 * 3 for p in self.parts.agent.parameters())
+        need = int(new_frames * replay.bytes_per_transition() + model)
+        free = shutil.disk_usage(run_dir).free
         previous = (f"the previous checkpoint ({kept[-1].name}) is intact" if kept
                     else "no earlier checkpoint exists")
         return AldaError(
-            f"disk full while writing the checkpoint of step {step} in {tr.run_dir}: it "
+            f"disk full while writing the checkpoint of step {step} in {run_dir}: it "
             f"needs about {need / 1e6:.1f} MB and {free / 1e6:.1f} MB are free; {previous}. "
-            f"Free some space, then: {resume_command(tr.run_dir)}")
+            f"Free some space, then: {resume_command(run_dir)}")
 
     # --------------------------------------------------------------- resuming
-    def import_agent(self) -> None:
-        """Before the agent is built: the run's agent must be registered (built in, an
-        entry point, or --import) as the class its meta.json records; nothing the run
-        directory names is imported (alda/agents/__init__.py, ensure_from_record)."""
-        tr = self.trainer
-        recorded = read_metadata(tr.run_dir).get("agent")
-        ensure_from_record({**(recorded if isinstance(recorded, dict) else {}),
-                            "agent_name": tr.cfg.agent_name}, f"run {tr.run_dir}")
-
-    def check_precision(self, precision: str, why: str) -> None:
-        """A warning when the run continues in another precision than it started in."""
-        started = read_metadata(self.trainer.run_dir).get("precision", precision)
-        if started != precision:
-            print(f"alda: warning: this run started in {started} and continues in "
-                  f"{precision} on this machine ({why}); resume with speed.precision="
-                  f"{started} to keep it", flush=True)
-
     def resume(self) -> None:
-        """Load the newest good checkpoint into the trainer's agent, state, random
-        generator and replay (AldaError when none is readable or it is another run's)."""
-        tr = self.trainer
+        """Load the newest good checkpoint into the parts (AldaError when none is
+        readable or it is another run's)."""
+        p = self.parts
         # Its agent and config checked as this run's, its replay verified (_newest_usable).
         path, saved = self._newest_usable()
         ensure_from_record(saved, f"checkpoint {path}")  # the class it recorded
         self._check_resumed_config(path, saved)
         self._load_agent(saved["agent"])
-        # A new run's state with the checkpoint's values (an older checkpoint may lack
-        # some, which keep their defaults).
-        fields = [f.name for f in dataclasses.fields(tr.state)]
-        tr.state = dataclasses.replace(tr.state, **{k: saved[k] for k in fields if k in saved})
-        for note in rng.restore(saved, tr.rng, cuda=tr.device.type == "cuda"):
+        # The counters take the checkpoint's values (an older checkpoint may lack some,
+        # which keep their defaults).
+        p.counters.load_state_dict(saved)
+        for note in p.generators.load_state_dict(saved):
             print(f"alda: note: {note}")
-        self._load_replay(path, saved)
+        if not self._load_replay(path, saved):  # no reset frame in an empty replay
+            saved = {**saved, "obs_in_replay": False}
+        p.episode.load_state_dict(saved)
         # What a process killed mid-write left behind: temporary files, chunks no
         # checkpoint lists.
         self.files.remove_temporary()
         self.replay_store.collect_garbage(self.files.manifests())
-        self._saved_episode = saved if tr.state.episode_actions else None
-        if not tr.quiet:
-            where = (f", {len(tr.state.episode_actions)} steps into the episode"
-                     if tr.state.episode_actions else "")
-            print(f"alda: resumed from {path} at step {tr.state.step}, episode "
-                  f"{tr.state.episode}{where}")
+        if not self.quiet:
+            actions = saved.get("episode_actions") or []
+            where = f", {len(actions)} steps into the episode" if actions else ""
+            print(f"alda: resumed from {path} at step {saved['step']}, episode "
+                  f"{saved.get('episode', 0)}{where}")
 
     def _load_agent(self, train_state: dict[str, Any]) -> None:
         """The agent's networks and optimisers from the checkpoint. The optimisers'
         learning rates are the config's (a resume may lower one), not those saved with
         their state; unchanged, they are the same numbers."""
-        agent = self.trainer.agent
+        agent = self.parts.agent
         rates = {k: [g["lr"] for g in o.param_groups] for k, o in agent.optimizers().items()}
         agent.load_train_state(train_state)
         for k, o in agent.optimizers().items():
             for group, lr in zip(o.param_groups, rates[k]):
                 group["lr"] = lr
 
-    def _load_replay(self, path: Path, saved: dict[str, Any]) -> None:
-        tr = self.trainer
+    def _load_replay(self, path: Path, saved: dict[str, Any]) -> bool:
+        """The replay from the checkpoint's chunks (or an old checkpoint's whole copy);
+        False where a run past its seed phase has none saved and goes on with an empty
+        replay."""
         buffer_dir = path.with_suffix(".buffer")
         if "replay_manifest" in saved:
-            self.replay_store.load(self._replay_manifest(path, saved), tr.replay)
+            self.replay_store.load(self._replay_manifest(path, saved), self.parts.replay)
         elif buffer_dir.is_dir():  # a checkpoint from before incremental chunks
-            tr.replay.load(buffer_dir)
-        elif tr.state.step > tr.cfg.train.seed_steps:
+            self.parts.replay.load(buffer_dir)
+        elif saved["step"] > self.cfg.train.seed_steps:
             print(f"alda: warning: {path} has no saved replay buffer; continuing with an empty "
                   "one (train.save_buffer was false), so this run is not an exact resume")
-            tr.state.obs_in_replay = False
+            return False
+        return True
 
     def _newest_usable(self) -> tuple[Path, dict[str, Any]]:
         """The newest checkpoint that verifies, is this run's (its agent and config),
@@ -273,7 +280,6 @@ class RunCheckpoints:
         checkpoint writes such a row again); each one passed over is named with its own
         reason. Where no checkpoint precedes the damaged rows: the newest otherwise good
         one, saying which rows are lost."""
-        tr = self.trainer
         damage = self._log_damage()
         foreign: list[ForeignCheckpoint] = []
         after_damage: list[tuple[Path, dict[str, Any], list[str]]] = []
@@ -304,22 +310,21 @@ class RunCheckpoints:
             if foreign and len(foreign) == len(self.files.skipped):
                 raise AldaError(foreign[0].refusal)  # config.yaml (or its agent) edited
             why = "; ".join(self.files.skipped) or "none was written"
-            raise AldaError(f"cannot resume {tr.run_dir}: no readable checkpoint in "
+            raise AldaError(f"cannot resume {self.run_dir}: no readable checkpoint in "
                             f"{self.files.dir} ({why})")
         return found
 
     def _check_identity(self, path: Path, saved: dict[str, Any]) -> None:
         """A checkpoint of this run: its agent and its config are the run's, except for
         the keys a resume may change (ForeignCheckpoint otherwise)."""
-        tr = self.trainer
-        config = tr.run_dir / "config.yaml"
+        config = self.run_dir / "config.yaml"
         agent = saved.get("agent_name")
-        if agent != tr.cfg.agent_name:
+        if agent != self.cfg.agent_name:
             raise ForeignCheckpoint(
                 f"it is a checkpoint of another agent ({agent!r}; this run's is "
-                f"{tr.cfg.agent_name!r}): another run's, or {config} was edited",
+                f"{self.cfg.agent_name!r}): another run's, or {config} was edited",
                 f"checkpoint {path} is for agent {agent!r}, config says "
-                f"{tr.cfg.agent_name!r}")
+                f"{self.cfg.agent_name!r}")
         try:
             recorded = normalized_config(saved["config"])
         except AldaError as exc:
@@ -330,7 +335,7 @@ class RunCheckpoints:
             raise ForeignCheckpoint(f"its config cannot be read ({type(exc).__name__}: "
                                     f"{exc})", f"checkpoint {path}'s config cannot be read "
                                     f"({type(exc).__name__}: {exc})") from None
-        changes = changed_keys(recorded, normalized_config(to_dict(tr.cfg)))
+        changes = changed_keys(recorded, normalized_config(to_dict(self.cfg)))
         refused = {k: v for k, v in changes.items() if not resume_overridable(k)}
         if refused:
             shown = "; ".join(f"{k}: {a!r} in the checkpoint, {b!r} now"
@@ -347,7 +352,7 @@ class RunCheckpoints:
         copy, rows glued together), by file."""
         out = []
         for name in LOGS:
-            path = self.trainer.run_dir / name
+            path = self.run_dir / name
             if path.exists():
                 out += [(name, d) for d in CSVLog(path).damaged]
         return out
@@ -356,20 +361,19 @@ class RunCheckpoints:
                              saved: dict[str, Any]) -> list[str]:
         """The damaged rows that a resume from `saved` would keep as they are (they lie
         at or before its step), described for a message."""
-        return [f"{name} line {d.line} ({_describe_step(d)}: {d.why})"
+        return [f"{name} line {d.line} ({d.where()}: {d.why})"
                 for name, d in damage if _kept(name, d, saved)]
 
     def _check_resumed_config(self, path: Path, saved: dict[str, Any]) -> None:
         """Of the checkpoint chosen (its config is the run's, `_check_identity`): a budget
         below the step reached is refused; an allowed change is recorded in the run."""
-        tr = self.trainer
         step = int(saved["step"])
-        if tr.cfg.train.steps < step:
-            raise AldaError(f"train.steps={tr.cfg.train.steps} is below the step this run "
+        if self.cfg.train.steps < step:
+            raise AldaError(f"train.steps={self.cfg.train.steps} is below the step this run "
                             f"has reached ({step}, {path.name}); a run is extended, never "
                             f"shortened: give train.steps >= {step}")
-        recorded_changes = record_resume(tr.run_dir, tr.cfg, step)
-        if recorded_changes and not tr.quiet:
+        recorded_changes = record_resume(self.run_dir, self.cfg, step)
+        if recorded_changes and not self.quiet:
             print("alda: resuming with " + ", ".join(
                 f"{k}={b!r} (was {a!r})" for k, (a, b) in recorded_changes.items())
                 + "; recorded in config.yaml and meta.json", flush=True)
@@ -383,48 +387,6 @@ class RunCheckpoints:
         manifest = read_manifest(path.with_name(ref["file"]), ref["sha256"])
         self.replay_store.verify(manifest)
         return manifest
-
-    def continue_logs(self, log: TrainLog) -> None:
-        """After the resume: the evaluation schedule of a run extended past its end, and
-        the log rows after the checkpoint dropped (this run writes them again)."""
-        s, schedule = self.trainer.state, self.trainer.schedule
-        # A run extended past its end (more steps, a later time limit) evaluates on
-        # the schedule again: the last step's evaluation left next_eval past the old
-        # end (older checkpoints: past train.steps).
-        if s.next_eval > s.step:
-            s.next_eval = min(s.next_eval, schedule.next_eval(s.step))
-        for csv_log in (log.csv, log.eval_csv, log.pretrain_csv):
-            for d in csv_log.damaged:
-                print(f"alda: warning: {csv_log.path} line {d.line} is damaged "
-                      f"({_describe_step(d)}: {d.why}); dropped, so that every row is "
-                      "whole and the next one starts on its own line", flush=True)
-        log.truncate_after(s.step, s.pretrain_done, evaluated=s.next_eval > s.step)
-
-    def resumed_episode(self, seed: int) -> np.ndarray | None:
-        """First thing after a resume inside an episode: that episode (seeded `seed`)
-        replayed to where the checkpoint was taken, its observation; None otherwise."""
-        saved, self._saved_episode = self._saved_episode, None
-        if saved is None:
-            return None
-        tr = self.trainer
-        obs = saved["episode_obs"].numpy()
-        tr.env.restore_episode(seed, np.asarray(tr.state.episode_actions, np.float64), obs)
-        tr.agent.reset()
-        tr.agent.load_episode_state(saved.get("agent_episode", {}))  # a filter's belief
-        expected = saved["simulator_state"].numpy()
-        if not np.array_equal(tr.env.simulator_state(), expected):
-            print("alda: warning: replaying the episode did not reproduce the simulator "
-                  "state bit for bit (another MuJoCo build?); this resume is not exact",
-                  flush=True)
-        return obs
-
-    def reset_frame_stored(self) -> bool:
-        """Whether the replay already holds the reset frame of the episode starting now
-        (the run was stopped at an episode start inside the pre-training phase): the
-        resume must not store it twice. Asked once per reset; the answer is then False."""
-        s = self.trainer.state
-        stored, s.obs_in_replay = s.obs_in_replay, False
-        return stored
 
     # --------------------------------------------------------------- stopping
     @contextlib.contextmanager
@@ -453,13 +415,9 @@ class RunCheckpoints:
     def stop_requested(self) -> bool:
         return self.stop_signal is not None
 
-    def stop(self) -> dict[str, Any]:
+    def stop(self) -> Path:
         """The run stopped by a signal: its checkpoint, and how to resume it."""
-        tr = self.trainer
-        s = tr.state
-        if not s.episode_actions:  # stopped at an episode start: its reset frame is stored
-            s.obs_in_replay = tr.replay.newest_is_episode_start()
         path = self.save()
         print(f"alda: checkpoint written to {path}; resume with:\n"
-              f"  {resume_command(tr.run_dir)}", flush=True)
-        return {"stopped": True, "step": s.step}
+              f"  {resume_command(self.run_dir)}", flush=True)
+        return path

@@ -34,6 +34,11 @@ class DamagedRow:
         """The step the row was logged at, where that field is whole."""
         return _step_of(self.known.get("step"))
 
+    def where(self) -> str:
+        """Which row it is, for a message: its step, or the whole row it follows."""
+        step = self.step()
+        return f"the row of step {step}" if step is not None else f"a row after step {self.after}"
+
 
 def _step_of(value: Any) -> int | None:
     try:

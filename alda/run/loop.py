@@ -3,27 +3,29 @@
 Random actions for `seed_steps`; then the agent's pre-training phase (by default the
 burst of `seed_updates` updates), once; then one update per agent step. Evaluation every
 `eval_every` steps on each suite with the mean action (alda/evaluate.py), metrics to CSV
-and TensorBoard, checkpoints at episode ends, a progress line, a summary at the end.
-Every episode starts from reset(seed=f(run seed, episode index)), so a resumed run
-replays exactly the episodes the uninterrupted run would have seen.
+and TensorBoard, checkpoints at episode ends, a progress line. Every episode starts from
+reset(seed=f(run seed, episode index)), so a resumed run replays exactly the episodes the
+uninterrupted run would have seen.
 
-The pieces, each on its own: `Schedule` (what happens at which step), `TrainState`
-(everything a checkpoint must hold to continue exactly), `TrainLog` (the metrics window,
-train.csv, TensorBoard, the progress line), alda/run/directory.py (the run directory),
-alda/run/checkpoints.py (writing checkpoints, resuming, stopping on a signal),
-alda/run/divergence.py (the non-finite guard), alda/perf/runtime.py's `configure_process`
-(threads, determinism, seed), and `Trainer`, whose `_loop` reads collect -> update ->
-log -> checkpoint, with evaluations on their schedule.
+The pieces, each on its own: `Schedule` (what happens at which step), `TrainState` (the
+loop's counters) and `Episode` (the episode in progress), which with the agent, the
+replay and the random generators are the parts a checkpoint holds, each saving and
+restoring itself; `TrainLog` (the metrics window, train.csv, TensorBoard, the progress
+line), alda/run/directory.py (the run directory), alda/run/checkpoints.py (writing
+checkpoints of those parts, resuming them, stopping on a signal), alda/run/divergence.py
+(the non-finite guard), alda/perf/runtime.py's `configure_process` (threads,
+determinism, seed), and `Trainer`, whose `_loop` reads collect -> update -> log ->
+checkpoint, with evaluations on their schedule. The end of a finished run (its summary,
+curves and analysis) is the command's next step: alda/run/summary.py's `finish_run`.
 """
 
 from __future__ import annotations
 
-import json
+import contextlib
+import dataclasses
 import time
 import weakref
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -36,19 +38,11 @@ from alda.config import Config, replay_capacity
 from alda.config import make_config as _make_config
 from alda.envs import SUITES
 from alda.errors import AldaError
-from alda.evaluate import (
-    Evaluator,
-    SuiteResult,
-    eval_seed,
-    make_suite_env,
-    summarize,
-    summary_table,
-)
+from alda.evaluate import Evaluator, SuiteResult, make_suite_env
 from alda.perf.fastpath import resolve_precision
 from alda.perf.runtime import allocator_state, configure_process, thread_policy
 from alda.replay import ReplayBuffer
-from alda.report.curves import plot_curves
-from alda.run.checkpoints import RunCheckpoints
+from alda.run.checkpoints import CheckpointParts, RunCheckpoints, check_precision, import_run_agent
 from alda.run.directory import (
     config_from_run,
     lock_run_dir,
@@ -59,6 +53,7 @@ from alda.run.directory import (
 )
 from alda.run.divergence import DivergenceError, check_metrics
 from alda.run.logs import CSVLog, Progress, TensorBoard, format_duration
+from alda.run.rng import Generators
 
 
 def make_config(preset: str | None = "cpu", overrides: list[str] | None = None) -> Config:
@@ -92,23 +87,6 @@ def run_precision(cfg: Config, agent: Agent, device: torch.device) -> tuple[str,
 
 def episode_seed(seed: int, episode: int) -> int:
     return seed * 100_003 + episode
-
-
-def analyze_last_step(agent: Agent, env: Any, evaluator: Evaluator, cfg: Config,
-                      run_dir: Path, step: int, quiet: bool) -> list[str]:
-    """What `alda analyze` writes, for the agent as the run ends, into analysis/:
-    on the training suite, with the evaluation suites as the shifted views."""
-    from alda.analysis.analyze import analyze, has_latents
-
-    if not has_latents(agent):
-        if not quiet:
-            print(f"analysis skipped: {agent.missing('frame_latents')}")
-        return []
-    train_suite = cfg.env.train_suite
-    shifted = {s: evaluator.env(s) for s in cfg.train.eval_suites if s != train_suite}
-    out = analyze(agent.eval(), env, run_dir / "analysis", frames=cfg.train.analysis_frames,
-                  seed=eval_seed(cfg.train.seed), quiet=quiet, shifted=shifted, step=step)
-    return out["files"]
 
 
 @dataclass
@@ -167,8 +145,8 @@ class Schedule:
 
 @dataclass
 class TrainState:
-    """The loop's counters and the metrics window in progress: with the networks,
-    optimisers, random generators and replay buffer, what a checkpoint holds."""
+    """The loop's counters and the metrics window in progress: a part of the run's state
+    that a checkpoint holds (its keys of the checkpoint are these fields')."""
 
     step: int = 0
     episode: int = 0
@@ -184,19 +162,104 @@ class TrainState:
     pretrain_done: int = 0
     pretrain_window: list[dict[str, float]] = field(default_factory=list)
     pending_action: list[float] | None = None
-    # The newest frame in the replay is the current episode's reset frame (a stop inside
-    # the phase at an episode start): on resume the same reset is not stored twice.
-    obs_in_replay: bool = False
-    # The episode in progress: its actions so far and its return. A checkpoint taken
-    # mid-episode (a stop signal) replays them on resume (PixelDMC.restore_episode).
-    episode_actions: list[list[float]] = field(default_factory=list)
-    ep_return: float = 0.0
+    # When this process started training (time.time()); not saved: `seconds` adds it.
+    started: float | None = field(default=None, repr=False, compare=False)
+
+    def seconds(self) -> float:
+        """Seconds of training wall-clock, summed over resumes."""
+        return self.elapsed + (time.time() - self.started if self.started is not None else 0.0)
+
+    def state_dict(self) -> dict[str, Any]:
+        state = {k: v for k, v in dataclasses.asdict(self).items() if k != "started"}
+        state["elapsed"] = self.seconds()
+        return state
+
+    def load_state_dict(self, saved: dict[str, Any]) -> None:
+        """The checkpoint's values (an older checkpoint may lack some: they keep theirs)."""
+        for f in dataclasses.fields(self):
+            if f.name != "started" and f.name in saved:
+                setattr(self, f.name, saved[f.name])
+
+
+class Episode:
+    """The episode in progress, a part of the run's state that a checkpoint holds: its
+    actions so far and its return, the observation the next action answers, and whether
+    the replay's newest frame is its reset frame. A checkpoint taken mid-episode (a stop
+    signal) also holds that observation, the simulator's state and the agent's episode
+    state (a filter's belief): the resume replays the actions from the episode's seeded
+    reset (PixelDMC.restore_episode) and checks the simulator's state bit for bit."""
+
+    def __init__(self, env: Any, agent: Agent, replay: ReplayBuffer):
+        self.env, self.agent, self.replay = env, agent, replay
+        self.actions: list[list[float]] = []
+        self.ret = 0.0
+        self.obs: np.ndarray | None = None
+        # The newest frame in the replay is this episode's reset frame (a stop inside the
+        # pre-training phase at an episode start): on resume the same reset is not stored
+        # twice.
+        self.reset_frame_stored = False
+        self._resumed: dict[str, Any] | None = None  # a checkpoint taken inside it
+
+    def state_dict(self) -> dict[str, Any]:
+        state: dict[str, Any] = {"obs_in_replay": self.reset_frame_stored,
+                                 "episode_actions": [list(a) for a in self.actions],
+                                 "ep_return": self.ret}
+        if self.actions:  # mid-episode: what the resume replays and checks
+            state["episode_obs"] = torch.from_numpy(np.ascontiguousarray(self.obs))
+            state["simulator_state"] = torch.from_numpy(self.env.simulator_state())
+            state["agent_episode"] = self.agent.episode_state()
+        return state
+
+    def load_state_dict(self, saved: dict[str, Any]) -> None:
+        """The checkpoint's episode; one taken inside it is replayed by the next `start`."""
+        self.reset_frame_stored = saved.get("obs_in_replay", False)
+        self.actions = saved.get("episode_actions", [])
+        self.ret = saved.get("ep_return", 0.0)
+        self._resumed = saved if self.actions else None
+
+    def start(self, seed: int) -> np.ndarray:
+        """The next episode from its seeded reset `seed`, its reset frame into the replay
+        (first thing after a resume inside an episode: that episode, replayed to where
+        the checkpoint was taken); its first observation."""
+        if self._resumed is not None:
+            return self._replay(seed)
+        obs, _ = self.env.reset(seed=seed)
+        self.agent.reset()
+        stored, self.reset_frame_stored = self.reset_frame_stored, False  # asked once
+        if not stored:
+            self.replay.add_first(obs)
+        self.actions, self.ret, self.obs = [], 0.0, obs
+        return obs
+
+    def _replay(self, seed: int) -> np.ndarray:
+        saved, self._resumed = self._resumed, None
+        obs = saved["episode_obs"].numpy()
+        self.env.restore_episode(seed, np.asarray(self.actions, np.float64), obs)
+        self.agent.reset()
+        self.agent.load_episode_state(saved.get("agent_episode", {}))  # a filter's belief
+        expected = saved["simulator_state"].numpy()
+        if not np.array_equal(self.env.simulator_state(), expected):
+            print("alda: warning: replaying the episode did not reproduce the simulator "
+                  "state bit for bit (another MuJoCo build?); this resume is not exact",
+                  flush=True)
+        self.obs = obs
+        return obs
+
+    def step(self, action: np.ndarray, reward: float, next_obs: np.ndarray) -> None:
+        self.obs = next_obs
+        self.ret += float(reward)
+        self.actions.append([float(a) for a in action])
+
+    def end(self) -> float:
+        """The episode is over: its return (the next one starts with `start`)."""
+        ret, self.actions, self.ret = self.ret, [], 0.0
+        return ret
 
 
 class TrainLog:
     """train.csv rows, TensorBoard scalars and the progress line, averaged over a window
     of `log_every` steps; the pre-training phase logs to pretrain.csv on its own; the
-    evaluations to eval.csv; the run's summary at its end."""
+    evaluations to eval.csv."""
 
     def __init__(self, run_dir: Path, steps: int, start: int, quiet: bool):
         self.csv = CSVLog(run_dir / "train.csv")
@@ -204,7 +267,16 @@ class TrainLog:
         self.eval_csv = CSVLog(run_dir / "eval.csv")
         self.tb = TensorBoard(run_dir / "tb")
         self.progress = Progress(steps, start)
-        self.run_dir, self.quiet = run_dir, quiet
+        self.quiet = quiet
+
+    def drop_damaged(self) -> None:
+        """On resume: each damaged row of the logs is said and dropped (the rewrite of
+        `truncate_after`), so that every row is whole."""
+        for csv_log in (self.csv, self.eval_csv, self.pretrain_csv):
+            for d in csv_log.damaged:
+                print(f"alda: warning: {csv_log.path} line {d.line} is damaged "
+                      f"({d.where()}: {d.why}); dropped, so that every row is "
+                      "whole and the next one starts on its own line", flush=True)
 
     def truncate_after(self, step: int, pretrain_done: int, evaluated: bool = False) -> None:
         """On resume: rows after the checkpoint are redone by this run (a checkpoint
@@ -274,33 +346,6 @@ class TrainLog:
             shown = ", ".join(f"{r.suite} {r.mean:.1f}" for r in results)
             print(f"eval ({policy}) at step {state.step}: {shown}", flush=True)
 
-    def summary(self, cfg: Config, step: int, elapsed: Callable[[], float],
-                time_limit_reached: bool,
-                analyze: Callable[[], list[str]] | None) -> dict[str, Any]:
-        """The run's summary.json, summary.md and curves.png (and, with `analyze`, the
-        analysis of its last step, which writes analysis/)."""
-        summary = summarize(self.run_dir)
-        if time_limit_reached:
-            summary["stopped_by_time_limit"] = {
-                "step": step, "time_limit_min": cfg.train.time_limit_min}
-        summary["wall_clock"] = format_duration(elapsed())
-        lines = [summary_table(summary)]
-        if analyze is not None:
-            files = analyze()
-            summary["analysis"] = files
-            lines.append(f"\nanalysis/ (alda analyze of step {step}): " + ", ".join(files))
-        if cfg.note:
-            lines.append(f"\n{cfg.note}")
-        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        text = "\n".join(lines)
-        (self.run_dir / "summary.md").write_text(text + "\n")
-        plot_curves(self.run_dir, title=f"{cfg.agent_name} on {cfg.env.task}")
-        if not self.quiet:
-            print(text)
-            print(f"run directory: {self.run_dir} (curves.png, train.csv, eval.csv, "
-                  "checkpoints/)")
-        return summary
-
     def close(self) -> None:
         self.tb.close()
 
@@ -309,7 +354,13 @@ class Trainer:
     """One run, by the protocol: collect (random actions for `seed_steps`, then the agent's),
     update (the pre-training phase once, then one update per step), evaluate, log,
     checkpoint. Checkpoints, resume and stop signals: `self.checkpoints`
-    (alda/run/checkpoints.py)."""
+    (alda/run/checkpoints.py), of the parts of the run's state.
+
+    `run()` trains and returns what happened; then it releases the run's evaluation
+    environments and the run directory's lock. Inside `with trainer:` it keeps them, and
+    stop signals are still taken as asked, until the block ends: the steps a command adds
+    at a finished run's end (alda/run/summary.py's `finish_run`) run in the directory the
+    run still holds."""
 
     def __init__(self, cfg: Config, run_dir: str | Path, resume: bool = False,
                  force: bool = False, quiet: bool = False):
@@ -321,6 +372,7 @@ class Trainer:
         # One live process per run directory, from before anything is written in it.
         self._lock = lock_run_dir(self.run_dir)
         weakref.finalize(self, self._lock.release)
+        self._held: contextlib.ExitStack | None = None  # inside `with trainer:`
         try:
             self._build(cfg, resume)
         except BaseException:
@@ -335,9 +387,8 @@ class Trainer:
             print(f"alda: {torch.get_num_threads()} torch threads ({self.threads_why})",
                   flush=True)
         self.rng = np.random.default_rng(t.seed)  # random seed-phase actions
-        self.checkpoints = RunCheckpoints(self)
         if resume:
-            self.checkpoints.import_agent()
+            import_run_agent(self.run_dir, cfg.agent_name)
         self.env = make_suite_env(cfg.env, cfg.env.train_suite, t.seed)
         obs_shape = self.env.observation_space.shape
         self.action_dim = int(self.env.action_space.shape[0])
@@ -348,22 +399,25 @@ class Trainer:
         pretrain = self.agent.pretrain_length(
             t.seed_updates if t.seed_updates is not None else t.seed_steps, t.seed_steps)
         if resume:
-            self.checkpoints.check_precision(self.precision, why)
+            check_precision(self.run_dir, self.precision, why)
         if not self.quiet:
             print(f"alda: precision {self.precision} ({why}); {self.agent.name}'s "
                   f"pre-training phase: {pretrain} updates after {t.seed_steps} "
                   "random-action steps", flush=True)
         self.replay = ReplayBuffer(replay_capacity(t), (3, *obs_shape[1:]), self.action_dim,
                                    cfg.env.frame_stack, seed=t.seed, batch_size=t.batch_size)
-        self.obs: np.ndarray | None = None  # the observation the next action answers
         self.evaluator = Evaluator(cfg.env, t.eval_suites, t.seed, t.eval_workers)
         self.schedule = Schedule.from_config(t)
         self.state = TrainState()
+        self.episode = Episode(self.env, self.agent, self.replay)
         self.time_limit_reached = False
+        self.checkpoints = RunCheckpoints(cfg, self.run_dir, CheckpointParts(
+            self.agent, self.replay, Generators(self.rng, cuda=self.device.type == "cuda"),
+            self.state, self.episode), self.quiet)
         if resume:
             self.checkpoints.resume()
         else:  # a new run: room for its replay and checkpoints, then its meta.json
-            self.checkpoints.check_disk()
+            self.checkpoints.check_disk(self.env.max_agent_steps)
             write_metadata(self.run_dir, cfg, self.device,
                            {"agent": agent_origin(type(self.agent)),
                             "allocator": allocator_state(),  # speed only: same results
@@ -372,7 +426,19 @@ class Trainer:
                             "threads_reason": self.threads_why, "pretrain_updates": pretrain})
         self.log = TrainLog(self.run_dir, t.steps, self.state.step, self.quiet)
         if resume:
-            self.checkpoints.continue_logs(self.log)
+            self._continue_logs()
+
+    def _continue_logs(self) -> None:
+        """After the resume: the evaluation schedule of a run extended past its end, and
+        the log rows after the checkpoint dropped (this run writes them again)."""
+        s = self.state
+        # A run extended past its end (more steps, a later time limit) evaluates on
+        # the schedule again: the last step's evaluation left next_eval past the old
+        # end (older checkpoints: past train.steps).
+        if s.next_eval > s.step:
+            s.next_eval = min(s.next_eval, self.schedule.next_eval(s.step))
+        self.log.drop_damaged()
+        self.log.truncate_after(s.step, s.pretrain_done, evaluated=s.next_eval > s.step)
 
     # The stop signal received (tests set it to stand in for one): the checkpoints' own.
     _stop_signal = property(lambda self: self.checkpoints.stop_signal,
@@ -380,31 +446,56 @@ class Trainer:
 
     def elapsed(self) -> float:
         """Seconds of training wall-clock, summed over resumes."""
-        return self.state.elapsed + time.time() - self.t_start
+        return self.state.seconds()
+
+    # ------------------------------------------------------------ its lifetime
+    def __enter__(self) -> Trainer:
+        self._held = contextlib.ExitStack()
+        self._held.enter_context(self.checkpoints.stop_on_signals())
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        held, self._held = self._held, None
+        try:
+            if held is not None:
+                held.close()
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Release the run's logs, evaluation environments and directory lock."""
+        self.log.close()
+        self.evaluator.close()
+        self._lock.release()
 
     # -------------------------------------------------------------------- loop
     def run(self) -> dict[str, Any]:
-        self.t_start = time.time()
+        """Train to the end of the run, or until stopped; returns what happened:
+        {"stopped": whether a signal stopped it, "step": the step reached,
+        "time_limit_reached": whether train.time_limit_min ended it, "elapsed_s": its
+        training wall-clock}."""
+        self.state.started = time.time()
         try:
             with self.checkpoints.stop_on_signals():
                 return self._loop()
         finally:
-            self.log.close()
-            self.evaluator.close()
-            self._lock.release()
+            if self._held is None:
+                self.close()
+            else:  # the rest stays the `with` block's
+                self.log.close()
 
     def _loop(self) -> dict[str, Any]:
         s, sched = self.state, self.schedule
         if s.step == 0 and sched.evaluate and not self.log.eval_csv.rows:
             self.evaluate(random_policy=True)
-        self.obs = self._start_episode()
+        self._start_episode()
         last_checkpoint = s.step
         while s.step < sched.steps:
             self._evaluate_on_schedule()
             # Collect: the action, and at the seed phase's end the pre-training phase.
-            action = self._act(self.obs)
+            action = self._act(self.episode.obs)
             if sched.pretrain_now(s.step) and not self._pretrain(action):
-                return self.checkpoints.stop()
+                return self._stop()
             next_obs, reward, terminated, truncated, _ = self.env.step(action)
             # Update: at step t on transitions 0..t-1; the one just made is stored after.
             if not sched.seeding(s.step) and not sched.pretrain_now(s.step):
@@ -420,29 +511,41 @@ class Trainer:
                 if sched.checkpoint_due(s.step, last_checkpoint):
                     self.checkpoints.save()
                     last_checkpoint = s.step
-                self.obs = self._start_episode()
+                self._start_episode()
             if self.checkpoints.stop_requested:
-                return self.checkpoints.stop()
+                return self._stop()
         self._evaluate_last_step()
         if s.step > last_checkpoint or not self.checkpoints.files.paths():
             self.checkpoints.save()
-        return self.finish()
+        return self._outcome(stopped=False)
+
+    def _outcome(self, stopped: bool) -> dict[str, Any]:
+        return {"stopped": stopped, "step": self.state.step,
+                "time_limit_reached": self.time_limit_reached, "elapsed_s": self.elapsed()}
+
+    def _stop(self) -> dict[str, Any]:
+        """The run stopped by a signal: its checkpoint (stopped at an episode start, it
+        records that the episode's reset frame is stored), and how to resume it."""
+        if not self.episode.actions:
+            self.episode.reset_frame_stored = self.replay.newest_is_episode_start()
+        self.checkpoints.stop()
+        return self._outcome(stopped=True)
+
+    def _save_in_phase(self) -> None:
+        """A checkpoint inside the pre-training phase: it resumes in the phase, as a stop
+        does, so it records whether the newest stored frame is this episode's reset frame;
+        the flag is only the checkpoint's: this process goes on with its episode."""
+        episode = self.episode
+        kept, episode.reset_frame_stored = (episode.reset_frame_stored,
+                                            self.replay.newest_is_episode_start())
+        self.checkpoints.save()
+        episode.reset_frame_stored = kept
 
     # ------------------------------------------------------------- the phases
     def _start_episode(self) -> np.ndarray:
         """The next episode from its seeded reset (first thing after a resume inside an
         episode: that episode, replayed to where the checkpoint was taken)."""
-        s = self.state
-        seed = episode_seed(self.cfg.train.seed, s.episode)
-        resumed = self.checkpoints.resumed_episode(seed)
-        if resumed is not None:
-            return resumed
-        obs, _ = self.env.reset(seed=seed)
-        self.agent.reset()
-        if not self.checkpoints.reset_frame_stored():
-            self.replay.add_first(obs)
-        s.episode_actions, s.ep_return = [], 0.0
-        return obs
+        return self.episode.start(episode_seed(self.cfg.train.seed, self.state.episode))
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         s = self.state
@@ -457,14 +560,12 @@ class Trainer:
         """The transition into the replay and the counters; True at an episode's end."""
         s = self.state
         self.replay.add(action, reward, next_obs, terminated)
-        self.obs, s.step = next_obs, s.step + 1
-        s.ep_return += float(reward)
-        s.episode_actions.append([float(a) for a in action])
+        s.step += 1
+        self.episode.step(action, reward, next_obs)
         episode_over = terminated or truncated
         if episode_over:
             s.episode += 1
-            self.log.episode(s, s.ep_return)
-            s.episode_actions, s.ep_return = [], 0.0
+            self.log.episode(s, self.episode.end())
         return episode_over
 
     def _update(self) -> None:
@@ -497,7 +598,7 @@ class Trainer:
                 return False
             every = self.agent.pretrain_checkpoint_every()
             if every and s.pretrain_done % every == 0 and s.pretrain_done < total:
-                self.checkpoints.save_in_phase()
+                self._save_in_phase()
         s.pending_action = None
         if total == 0:  # no phase: this step has its ordinary update
             self._update()
@@ -547,15 +648,6 @@ class Trainer:
               f"{self.state.step}; final evaluation and checkpoint", flush=True)
         return True
 
-    # ------------------------------------------------------------------ the end
-    def finish(self) -> dict[str, Any]:
-        """The run's summary, after the analysis of its last step (train.analysis_frames)."""
-        analyze = partial(analyze_last_step, self.agent, self.env, self.evaluator, self.cfg,
-                          self.run_dir, self.state.step, self.quiet)
-        return self.log.summary(self.cfg, self.state.step, self.elapsed, self.time_limit_reached,
-                                analyze if self.cfg.train.analysis_frames else None)
-
-
-__all__ = ["DivergenceError", "Schedule", "TrainLog", "TrainState", "Trainer", "agent_class",
-           "episode_seed", "make_config", "normalized_config", "resume_config",
+__all__ = ["DivergenceError", "Episode", "Schedule", "TrainLog", "TrainState", "Trainer",
+           "agent_class", "episode_seed", "make_config", "normalized_config", "resume_config",
            "thread_policy"]

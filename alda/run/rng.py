@@ -50,3 +50,19 @@ def restore(saved: dict[str, Any], action_rng: np.random.Generator,
         notes.append("the checkpoint was written on a GPU and resumes on the CPU: the run "
                      "continues correctly but not bit for bit as it would have on the GPU")
     return notes
+
+
+class Generators:
+    """The run's random generators as one part of its checkpoint: torch's (the CPU's and,
+    where the run uses CUDA, every GPU's) and the seed phase's action generator."""
+
+    def __init__(self, action_rng: np.random.Generator, cuda: bool):
+        self.action_rng, self.cuda = action_rng, cuda
+
+    def state_dict(self) -> dict[str, Any]:
+        return capture(self.action_rng)
+
+    def load_state_dict(self, saved: dict[str, Any]) -> list[str]:
+        """Restore them from a checkpoint; returns notes on what could not be restored
+        exactly (`restore`)."""
+        return restore(saved, self.action_rng, cuda=self.cuda)

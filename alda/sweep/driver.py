@@ -1,10 +1,6 @@
-"""`alda sweep SWEEP.yaml --out ROOT`: a grid of runs fanned out as Ray tasks.
-
-A sweep file names the grid (tasks, agents, seeds and any config key), the settings every
-run shares, the resources of one run and its budget (sweeps/README.md). Each grid point is
-an ordinary run directory `ROOT/<name>`, exactly what `alda train --out` makes; the sweep's
-own files live beside them: `ROOT/sweep.yaml` (the file it was started from), `ROOT/.leases`
-and `ROOT/.logs/<name>.log` (each run's console output, all attempts).
+"""The driver of `alda sweep SWEEP.yaml --out ROOT`: its checks before Ray starts, its lease
+on ROOT, the grid points fanned out as Ray tasks (alda/sweep/execution.py), retries, stops,
+the progress table and the summary.
 
 Why Ray tasks and not Ray Tune trials: a run is one long function call that checkpoints
 itself and resumes from its own directory; Tune's trial checkpointing, searchers and
@@ -18,10 +14,8 @@ is only started by whoever holds its lease (`ROOT/.leases/<name>.json`: host, pi
 heartbeat), so a run still alive elsewhere is never started twice while a dead one's
 stale lease does not block it. A run that fails is retried up to `max_retries` times,
 then reported with its last log lines while the others go on. A directory at a grid
-point's path is adopted (skipped as done, resumed) only when its config.yaml is that grid
-point's config, up to the keys a resume may change; one of another config (another seed, a
-run placed there by hand) is reported as a mismatch and left untouched, and the sweep
-exits non-zero.
+point's path that holds a run of another config is a mismatch, left untouched
+(alda/sweep/root.py), and the sweep exits non-zero.
 
 Stopping a sweep: SIGTERM or SIGINT (Ctrl-C) to the driver asks every run it has in flight
 to checkpoint at the end of its step (a file `ROOT/.leases/<name>.stop` that the run's task
@@ -41,737 +35,23 @@ checkpoints) and the same command, once space is freed, finishes it.
 from __future__ import annotations
 
 import contextlib
-import difflib
-import errno
-import fnmatch
-import hashlib
-import itertools
 import json
 import math
 import os
 import re
-import shlex
-import shutil
 import signal
 import socket
-import threading
 import time
-import traceback
 from collections.abc import Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from alda.agents import import_agent_modules
-from alda.config import MAX_STEPS, dump_yaml, load_yaml, yaml_problem
 from alda.errors import AldaError, quoted, shorten
-from alda.run.directory import (
-    COMMAND_ENV,
-    RUN_LOCK,
-    flatten,
-    normalized_config,
-    resume_overridable,
-)
 from alda.run.lease import Lease, LeaseWriteError, describe_holder
-
-SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings",
-              "agent_settings", "resources", "budget", "max_retries", "imports")
-RESOURCE_KEYS = ("cpus", "gpus")
-BUDGET_KEYS = ("steps", "time_limit_min")
-
-
-# ------------------------------------------------------------------------ the sweep file
-@dataclass
-class RunSpec:
-    """One grid point: its directory name, the config overrides that make it and (once
-    validated) the resolved config they make, as its run's config.yaml holds it."""
-
-    name: str
-    preset: str
-    overrides: list[str]
-    config: dict[str, Any] = field(default_factory=dict, repr=False)
-
-
-@dataclass
-class Sweep:
-    name: str
-    runs: list[RunSpec]
-    cpus: float
-    gpus: float
-    max_retries: int
-    text: str  # the sweep file as written (kept in ROOT/sweep.yaml)
-    digest: str = ""
-    # Modules that register agents of other packages: imported by the driver and by every
-    # Ray worker before it builds a run (`imports:` in the file, or --import).
-    imports: list[str] = field(default_factory=list)
-
-    def __post_init__(self) -> None:
-        self.digest = hashlib.sha256(self.text.encode()).hexdigest()
-
-
-def _unknown(kind: str, key: Any, accepted: tuple[str, ...] | list[str]) -> AldaError:
-    close = difflib.get_close_matches(str(key), accepted, n=1)
-    hint = f" (did you mean {close[0]}?)" if close else ""
-    return AldaError(f"unknown {kind} {quoted(str(key))}{hint}; accepted: "
-                     f"{', '.join(accepted)}")
-
-
-def _shown(value: Any) -> str:
-    """A value of the sweep file as one line, strings quoted: `"abc"`, `[1, 2]` (at most
-    80 characters and its length: alda.errors.shorten)."""
-    return shorten(json.dumps(value, default=str))
-
-
-def _mapping(data: dict[str, Any], key: str, accepted: str) -> dict[Any, Any]:
-    """Sweep key `key`, which must be a mapping (absent or null: an empty one)."""
-    value = data.get(key)
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise AldaError(f"sweep key {key!r} must be a mapping ({accepted}), got {_shown(value)}")
-    return value
-
-
-def _number(value: Any, where: str, accepted: str, *, whole: bool = False,
-            low: float = 0.0, strict: bool = False) -> Any:
-    """`value` if it is a finite number (a whole one with `whole`) above `low` (or at it,
-    unless `strict`); else an AldaError naming `where`, the value and `accepted`."""
-    ok = isinstance(value, int) if whole else isinstance(value, (int, float))
-    ok = ok and not isinstance(value, bool) and (isinstance(value, int) or math.isfinite(
-        value)) and (value > low if strict else value >= low)  # isfinite(10**400) raises
-    if not ok:
-        raise AldaError(f"{where} must be {accepted}, got {_shown(value)}")
-    return value
-
-
-def _as_list(value: Any, key: str) -> list[Any]:
-    values = value if isinstance(value, list) else [value]
-    if not values:
-        raise AldaError(f"sweep key {quoted(key)} is an empty list")
-    return values
-
-
-def _value_text(value: Any) -> str:
-    return yaml.safe_dump(value, default_flow_style=True).strip() \
-        if isinstance(value, (list, dict)) else str(value)
-
-
-def _expand(value: Any, where: str) -> Any:
-    """$NAME and ${NAME} in a string value come from the environment (a dataset's path
-    differs from one cluster to the next); an unset one is an error."""
-    if not isinstance(value, str):
-        return value
-    expanded = os.path.expandvars(value)
-    left = re.search(r"\$\{?([A-Za-z_][A-Za-z0-9_]*)", expanded)
-    if left:
-        raise AldaError(f"{where} uses the environment variable {shorten(left.group(1))}, "
-                        "which is not set")
-    return expanded
-
-
-def _run_name(point: dict[str, Any], short: dict[str, str]) -> str:
-    parts = []
-    for key, value in point.items():
-        text = _value_text(value)
-        parts.append(text if key in ("env.task", "agent_name") else
-                     f"seed{text}" if key == "train.seed" else f"{short[key]}={text}")
-    return re.sub(r"[^A-Za-z0-9_.=+-]", "_", "__".join(parts))
-
-
-def load_sweep(path: str | Path, imports: list[str] | tuple[str, ...] = ()) -> Sweep:
-    """Read and validate a sweep file: every key and value, every run's config, every
-    task and agent, and that no two grid points make one config. Raises one AldaError
-    naming the first problem (the key, its value and what is accepted); nothing is
-    started."""
-    path = Path(path)
-    text, data = _read_sweep_file(path)
-    modules = _import_modules(data, imports)  # before the agents' names and settings
-    cpus, gpus, budget, max_retries = _resources_and_budget(data)
-    axes, labels = _axes(data)
-    shared, per_agent = _shared_overrides(data, budget, axes)
-    preset = _preset(data, axes)
-    runs, points = _grid_runs(axes, shared, per_agent, preset, threads=max(1, int(cpus)))
-    _validate_runs(runs, points, labels)
-    return Sweep(str(data.get("name", path.stem)), runs, cpus, gpus, max_retries, text,
-                 imports=modules)
-
-
-def select_runs(sweep: Sweep, patterns: list[str] | tuple[str, ...]) -> Sweep:
-    """The sweep cut down to the grid points whose names match one of `patterns` (shell
-    globs, e.g. `*__alda__*`), in the file's order: a long sweep split between machines or
-    sessions, each running its part into the same root. No patterns: the whole sweep. A
-    pattern that matches no run is one error listing the run names."""
-    if not patterns:
-        return sweep
-    names = [r.name for r in sweep.runs]
-    for pattern in patterns:
-        if not fnmatch.filter(names, pattern):
-            raise AldaError(f"--only {quoted(pattern)} matches none of the sweep's {len(names)} "
-                            f"runs; accepted: shell globs over the run names "
-                            f"({', '.join(names)})")
-    kept = [r for r in sweep.runs if any(fnmatch.fnmatchcase(r.name, p) for p in patterns)]
-    return replace(sweep, runs=kept)
-
-
-def _read_sweep_file(path: Path) -> tuple[str, dict[Any, Any]]:
-    """The sweep file's text and its mapping, whose keys are all SWEEP_KEYS."""
-    if not path.is_file():
-        raise AldaError(f"sweep file not found: {path}")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise AldaError(f"cannot read the sweep file {path}: {exc}") from None
-    try:
-        data = load_yaml(text, str(path))
-    except yaml.YAMLError as exc:
-        raise AldaError(f"{path} is not valid YAML: {yaml_problem(exc)}") from None
-    if not isinstance(data, dict):
-        got = "an empty file" if data is None else \
-            "a list" if isinstance(data, list) else _shown(data)
-        raise AldaError(f"{path}: a sweep file is a mapping of {', '.join(SWEEP_KEYS)}; "
-                        f"got {got}")
-    for key in data:
-        if key not in SWEEP_KEYS:
-            raise _unknown("sweep key", key, SWEEP_KEYS)
-    return text, data
-
-
-def _import_modules(data: dict[Any, Any], imports: list[str] | tuple[str, ...]) -> list[str]:
-    """Import the file's `imports:` and `imports` (--import), once each and in that order,
-    so that the agents they register can be checked; returns them."""
-    modules = data.get("imports") or []
-    if not isinstance(modules, list) or not all(isinstance(m, str) for m in modules):
-        raise AldaError("sweep key 'imports' is a list of module names that register agents "
-                        f"(e.g. [mypkg.toy]), got {_shown(modules)}")
-    modules = list(dict.fromkeys([*modules, *imports]))
-    import_agent_modules(modules)
-    return modules
-
-
-def _resources_and_budget(data: dict[Any, Any]) -> tuple[float, float, dict[Any, Any], int]:
-    """One run's CPUs and GPUs, its budget (`budget:` as written, checked) and
-    max_retries."""
-    resources = _mapping(data, "resources", "cpus and gpus of one run, e.g. {cpus: 2, "
-                                            "gpus: 0.5}")
-    budget = _mapping(data, "budget", "steps and time_limit_min of one run, e.g. "
-                                      "{steps: 100000}")
-    for key in resources:
-        if key not in RESOURCE_KEYS:
-            raise _unknown("resource", key, RESOURCE_KEYS)
-    for key in budget:
-        if key not in BUDGET_KEYS:
-            raise _unknown("budget key", key, BUDGET_KEYS)
-    cpus = float(_number(resources.get("cpus", 1), "resources.cpus", "a number > 0",
-                         strict=True))
-    gpus = float(_number(resources.get("gpus", 0), "resources.gpus",
-                         "a number >= 0 (a fraction only below 1)"))
-    if gpus > 1 and gpus != int(gpus):
-        raise AldaError(f"resources.gpus must be a number >= 0 (a fraction only below 1), "
-                        f"got {gpus:g}")
-    if "steps" in budget:
-        steps = _number(budget["steps"], "budget.steps", "a whole number of agent steps "
-                        "from 1 to 10**9", whole=True, low=1)
-        if steps > MAX_STEPS:
-            raise AldaError("budget.steps must be a whole number of agent steps from 1 to "
-                            f"10**9, got {_shown(steps)}")
-    if "time_limit_min" in budget:
-        _number(budget["time_limit_min"], "budget.time_limit_min",
-                "a number of minutes >= 0 (0: no limit)")
-    max_retries = _number(data.get("max_retries", 2), "max_retries",
-                          "a whole number >= 0", whole=True)
-    return cpus, gpus, budget, max_retries
-
-
-def _axes(data: dict[Any, Any]) -> tuple[dict[str, list[Any]], dict[str, str]]:
-    """The grid's axes (config key -> its values: tasks, agents, seeds, then `grid:`) and
-    the sweep key that lists each axis's values, for messages."""
-    axes: dict[str, list[Any]] = {}
-    labels: dict[str, str] = {}
-    for key, config_key in (("tasks", "env.task"), ("agents", "agent_name"),
-                            ("seeds", "train.seed")):
-        if key in data:
-            axes[config_key], labels[config_key] = _as_list(data[key], key), key
-            for value in axes[config_key]:
-                if isinstance(value, (list, dict)) or value is None:
-                    raise AldaError(f"sweep key {key!r} lists {_shown(value)}; each entry "
-                                    f"is one {key[:-1]} (a name or number)")
-    grid = _mapping(data, "grid", "config keys to lists of values, e.g. "
-                                  "{agent.beta: [1, 10]}")
-    for key, values in grid.items():
-        axes[str(key)] = _as_list(values, f"grid.{key}")
-        labels[str(key)] = f"grid.{key}"
-    return axes, labels
-
-
-def _shared_overrides(data: dict[Any, Any], budget: dict[Any, Any],
-                      axes: dict[str, list[Any]]) -> tuple[list[str], dict[Any, Any]]:
-    """The overrides every run shares (`settings:`, then the budget) and `agent_settings:`
-    (agent -> its own settings), checked to name only the sweep's agents."""
-    settings = _mapping(data, "settings", "config keys to values, e.g. "
-                                          "{train.batch_size: 128}")
-    shared = [f"{k}={_value_text(_expand(v, f'settings.{k}'))}" for k, v in settings.items()]
-    shared += [f"train.{k}={v}" for k, v in budget.items()]
-    per_agent = data.get("agent_settings") or {}
-    if not isinstance(per_agent, dict) or not all(isinstance(v, dict)
-                                                  for v in per_agent.values()):
-        raise AldaError("sweep key 'agent_settings' maps agent names to config settings, "
-                        f"e.g. {{svea: {{agent.shift_pad: 2}}}}; got {_shown(per_agent)}")
-    for agent in per_agent:
-        if str(agent) not in [str(a) for a in axes.get("agent_name", [])]:
-            raise AldaError(f"agent_settings names {quoted(agent)}, which is not among the "
-                            "sweep's agents")
-    return shared, per_agent
-
-
-def _preset(data: dict[Any, Any], axes: dict[str, list[Any]]) -> str | dict[Any, Any]:
-    """`preset:`: one preset name or file, or a mapping that names one for every agent of
-    the sweep (each agent's own preset: its agent-specific settings)."""
-    preset = data.get("preset", "cpu")
-    if not isinstance(preset, (str, dict)):
-        raise AldaError("sweep key 'preset' is a preset name or file, or a mapping of agents "
-                        f"to presets; got {_shown(preset)}")
-    if isinstance(preset, dict):
-        agents = [str(a) for a in axes.get("agent_name", [])]
-        missing = [a for a in agents if a not in preset]
-        if not agents or missing:
-            raise AldaError("preset maps agents to presets, so every agent of the sweep "
-                            f"needs one; missing: {', '.join(missing) or 'an agents list'}")
-    return preset
-
-
-def _grid_runs(axes: dict[str, list[Any]], shared: list[str], per_agent: dict[Any, Any],
-               preset: str | dict[Any, Any], threads: int
-               ) -> tuple[list[RunSpec], list[dict[str, tuple[int, Any]]]]:
-    """A RunSpec per point of the grid (the product of the axes, in their order), and per
-    point the (position, value) it took from each axis (for _validate_runs' messages)."""
-    short = {k: k.rsplit(".", 1)[-1] for k in axes}
-    if len(set(short.values())) < len(short):  # two keys end alike: name them in full
-        short = {k: k for k in axes}
-    runs, points = [], []
-    for picks in itertools.product(*(list(enumerate(v)) for v in axes.values())):
-        point = {k: value for k, (_, value) in zip(axes, picks)}
-        own = per_agent.get(point.get("agent_name"), {})
-        overrides = shared + [f"{k}={_value_text(_expand(v, f'agent_settings.{k}'))}"
-                              for k, v in own.items()]
-        overrides += [f"{k}={_value_text(v)}" for k, v in point.items()] + [
-            f"train.threads={threads}"]
-        chosen = _point_preset(preset, point)
-        runs.append(RunSpec(_run_name(point, short) or "run", chosen, overrides))
-        points.append({k: pick for k, pick in zip(axes, picks)})
-    return runs, points
-
-
-def _point_preset(preset: str | dict[Any, Any], point: dict[str, Any]) -> str:
-    """The preset of one grid point: the sweep's, or its agent's (per task, where the
-    agent's is a mapping of tasks to presets)."""
-    chosen = preset[str(point["agent_name"])] if isinstance(preset, dict) else preset
-    if isinstance(chosen, dict):  # the agent's preset per task
-        task = str(point.get("env.task"))
-        if task not in chosen:
-            raise AldaError(f"preset of {shorten(str(point['agent_name']))} names no preset "
-                            f"for task {shorten(task)}; it has "
-                            f"{shorten(', '.join(map(str, chosen)), 200)}")
-        chosen = chosen[task]
-    return str(chosen)
-
-
-def _canonical(value: Any) -> Any:
-    """`value` with ints and floats alike (10 == 10.0), for comparing configs by text."""
-    if isinstance(value, bool) or value is None or isinstance(value, str):
-        return value
-    if isinstance(value, (int, float)):
-        return float(value)
-    if isinstance(value, (list, tuple)):
-        return [_canonical(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _canonical(v) for k, v in value.items()}
-    return str(value)
-
-
-def _same_config(a: RunSpec, b: RunSpec, pa: dict[str, tuple[int, Any]],
-                 pb: dict[str, tuple[int, Any]], labels: dict[str, str]) -> AldaError:
-    """The error for two grid points whose validated configs are equal; `pa` and `pb` map
-    each axis to the (position, value) each point took from its list."""
-    flat = flatten(a.config)
-    parts = []
-    for key in (k for k in pa if pa[k][0] != pb[k][0]):
-        (_, va), (_, vb) = pa[key], pb[key]
-        found = [k for k in flat if k == key or k.endswith("." + key)]
-        where = f" ({found[0]}={_value_text(flat[found[0]])})" if len(found) == 1 else ""
-        parts.append(f"{labels.get(key, key)} lists {_shown(va)} twice" if _shown(va) ==
-                     _shown(vb) else f"{labels.get(key, key)} lists {_shown(va)} and "
-                     f"{_shown(vb)}, one value once validated{where}")
-    return AldaError(f"{'; '.join(parts) or 'two grid points are one config'}: grid points "
-                     f"{a.name} and {b.name} would be two runs of one config; list each "
-                     "value once")
-
-
-def _validate_runs(runs: list[RunSpec],
-                   points: list[dict[str, tuple[int, Any]]] | None = None,
-                   labels: dict[str, str] | None = None) -> None:
-    """Build each run's config as `execute_run` will (kept in `RunSpec.config`), check its
-    task, and refuse two grid points of one config or of one directory name."""
-    from alda.config import to_dict
-    from alda.envs.dmc import parse_task
-    from alda.run.loop import make_config
-
-    points = points or [{} for _ in runs]
-    tasks = set()
-    seen: dict[str, int] = {}
-    for i, r in enumerate(runs):
-        try:
-            cfg = make_config(r.preset, r.overrides)
-        except AldaError as exc:
-            raise AldaError(f"run {shorten(r.name)}: {exc}") from None
-        r.config = _as_written(to_dict(cfg))
-        tasks.add(cfg.env.task)
-        key = json.dumps(_canonical(r.config), sort_keys=True)
-        if key in seen:
-            j = seen[key]
-            raise _same_config(runs[j], r, points[j], points[i], labels or {})
-        seen[key] = i
-    names = [r.name for r in runs]
-    if len(set(names)) < len(names):
-        raise AldaError("two grid points would share a run directory name: "
-                        f"{sorted(n for n in set(names) if names.count(n) > 1)[0]}")
-    for task in sorted(tasks):
-        parse_task(task)
-
-
-def _as_written(config: dict[str, Any]) -> dict[str, Any]:
-    """A config dict as config.yaml holds it (what reading the file back gives)."""
-    return yaml.safe_load(dump_yaml(config))
-
-
-# ------------------------------------------------------------------------ run directories
-def run_state(run: Path) -> str:
-    """done (summary.json written at its end), resumable (a checkpoint), aborted (a
-    directory with no checkpoint yet) or new."""
-    if (run / "summary.json").is_file():
-        return "done"
-    if list((run / "checkpoints").glob("step_*.pt")):
-        return "resumable"
-    if run.exists() and any(run.iterdir()):
-        return "aborted"
-    return "new"
-
-
-def config_differences(recorded: dict[str, Any], expected: dict[str, Any]
-                       ) -> list[tuple[str, Any, Any]]:
-    """(key, recorded value, grid point's value) for each config key where a run's
-    config.yaml differs from its grid point's config, leaving out the keys a resume may
-    change (alda.run.directory.resume_overridable, what `alda train --resume` accepts:
-    RESUME_OVERRIDABLE such as train.steps, train.threads and train.device, and the agent's
-    learning rates). A key one side lacks has the value ABSENT there."""
-    # Both in one layout with every default filled in: a run of an older layout (its speed
-    # keys under agent, a removed key at its old value) is its grid point's run.
-    try:
-        recorded, expected = normalized_config(recorded), normalized_config(expected)
-    except AldaError as exc:
-        return [("config.yaml", str(exc), ABSENT)]
-    have, want = flatten(recorded), flatten(expected)
-    out = []
-    for key in [*want, *(k for k in have if k not in want)]:
-        if resume_overridable(key):
-            continue
-        a, b = have.get(key, ABSENT), want.get(key, ABSENT)
-        if _canonical(a) != _canonical(b):
-            out.append((key, a, b))
-    return out
-
-
-ABSENT = "(absent)"
-
-
-def config_mismatch(run: Path, expected: dict[str, Any]) -> list[tuple[str, Any, Any]]:
-    """Why the run directory at a grid point's path is not that grid point's run: the
-    differences between its config.yaml and `expected` (the grid point's config as
-    config.yaml holds it, RunSpec.config), or ("config.yaml", why, ABSENT) where a
-    finished or checkpointed directory has no readable one. Empty when it may be adopted:
-    its config matches, or it holds no run yet (new, or an attempt killed before its
-    config.yaml, which is moved aside as before)."""
-    state = run_state(run)
-    if state == "new":
-        return []
-    try:
-        recorded = load_yaml((run / "config.yaml").read_text(), str(run / "config.yaml"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, AldaError) as exc:
-        if state == "aborted":
-            return []
-        why = "missing" if isinstance(exc, FileNotFoundError) else \
-            f"unreadable ({type(exc).__name__})"
-        return [("config.yaml", why, ABSENT)]
-    if not isinstance(recorded, dict):
-        return [("config.yaml", f"not a mapping but {_shown(recorded)}", ABSENT)]
-    # `note` is free text (a preset's explanation) that changes nothing a run computes: a
-    # preset whose note was reworded still owns its unfinished runs.
-    return [d for d in config_differences(recorded, expected) if d[0] != "note"]
-
-
-def describe_mismatch(differences: list[tuple[str, Any, Any]], limit: int = 0) -> str:
-    """`train.seed: 2 in the run, 1 in the sweep; ...` (the first `limit` keys, 0: all)."""
-    shown = differences[:limit] if limit else differences
-    text = "; ".join(f"config.yaml {a}" if k == "config.yaml" else
-                     f"{k}: {_shown(a)} in the run, {_shown(b)} in the sweep"
-                     for k, a, b in shown)
-    return text + (f"; and {len(differences) - limit} more" if len(shown) < len(differences)
-                   else "")
-
-
-def check_root(root: Path, sweep: Sweep) -> None:
-    """ROOT is a folder this process may create or write in, and holds this sweep's runs
-    or nothing yet; a file, a path under a file and another sweep file's root are
-    refused."""
-    if root.is_symlink() and not root.exists():
-        raise AldaError(f"--out {root} is a broken symbolic link; a sweep's root is a folder")
-    if root.exists() and not root.is_dir():
-        raise AldaError(f"--out {root} is a file, not a folder; a sweep's root is a folder "
-                        "of its own (one run directory per grid point)")
-    existing = root
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise AldaError(f"--out {root} lies under {existing}, which is a file, not a folder")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise AldaError(f"--out {root}: no permission to write in {existing}")
-    saved = root / "sweep.yaml"
-    if saved.is_file():
-        if hashlib.sha256(saved.read_bytes()).hexdigest() != sweep.digest:
-            changed = changed_keys(saved.read_text(errors="replace"), sweep.text)
-            if changed:  # comments and layout may change; what the file says may not
-                raise AldaError(f"{root} holds the runs of another sweep file ({saved} "
-                                f"differs from this one in {shorten(', '.join(changed))}); use "
-                                "another --out, or the sweep file it was started with")
-        return
-    if root.is_dir():
-        names = {r.name for r in sweep.runs}
-        foreign = [p.name for p in root.iterdir() if not p.name.startswith(".")
-                   and p.name not in names and p.name != "report"]
-        if foreign:
-            raise AldaError(f"{root} already holds other files ({', '.join(sorted(foreign)[:3])}"
-                            "); a sweep needs its own --out folder")
-
-
-def changed_keys(saved: str, given: str) -> list[str]:
-    """The top-level keys whose values differ between two sweep files' texts (["the whole
-    file"] where the saved one does not parse to a mapping); [] where they say the same
-    and differ only in comments or layout."""
-    try:
-        a = load_yaml(saved, "the sweep's saved sweep.yaml")
-    except (yaml.YAMLError, AldaError):
-        return ["the whole file"]
-    b = load_yaml(given, "the sweep file")
-    if not isinstance(a, dict) or not isinstance(b, dict):
-        return [] if a == b else ["the whole file"]
-    return sorted(str(k) for k in set(a) | set(b) if a.get(k) != b.get(k))
-
-
-def check_resources(sweep: Sweep, nodes: list[dict[str, float]]) -> None:
-    """Some node must offer one run's CPUs and GPUs."""
-    if not any(n.get("CPU", 0) >= sweep.cpus and n.get("GPU", 0) >= sweep.gpus for n in nodes):
-        have = ", ".join(f"{n.get('CPU', 0):g} CPUs/{n.get('GPU', 0):g} GPUs" for n in nodes)
-        raise AldaError(f"no node can run one of this sweep's runs: each needs "
-                        f"{sweep.cpus:g} CPUs and {sweep.gpus:g} GPUs; the nodes have {have} "
-                        "(lower the sweep file's resources:, or give the --address of a "
-                        "cluster that has them)")
-
-
-def local_resources() -> list[dict[str, float]]:
-    """What a local Ray instance started here would offer."""
-    gpus = 0
-    with contextlib.suppress(Exception):
-        import torch
-
-        gpus = torch.cuda.device_count() if torch.cuda.is_available() else 0
-    return [{"CPU": float(os.cpu_count() or 1), "GPU": float(gpus)}]
-
-
-# ------------------------------------------------------------------------- one run (task)
-def stop_file(root: Path, name: str) -> Path:
-    """The file by which a sweep's driver asks the run `name` to checkpoint and stop."""
-    return root / ".leases" / f"{name}.stop"
-
-
-@contextlib.contextmanager
-def stops_when_asked(trainer: Any, path: Path, every_s: float = 1.0) -> Iterator[None]:
-    """While inside: once `path` exists, the trainer stops at the end of its step with a
-    checkpoint, as on SIGTERM. A thread, not a signal: a run that got the terminal's Ctrl-C
-    as well as its driver's request must not take the two for the 'stop at once' pair."""
-    done = threading.Event()
-
-    def watch() -> None:
-        while not done.wait(every_s):
-            if path.exists():
-                trainer.checkpoints.request_stop(
-                    signal.SIGTERM, "the sweep's driver asked this run to stop")
-                return
-
-    watcher = threading.Thread(target=watch, name="alda-sweep-stop", daemon=True)
-    watcher.start()
-    try:
-        yield
-    finally:
-        done.set()
-        watcher.join()
-
-
-def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
-    """Run one grid point to its end, in this process: a new run, or `--resume` of an
-    unfinished one. Returns {"status": done | busy | stopped | mismatch | disk full},
-    mismatch with "differences" (config_mismatch: the directory at the grid point's path
-    holds a run of another config, left untouched), disk full with "error" (the root's
-    disk is full: the driver stops the sweep); raises when training fails (the driver
-    retries)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from alda.config import to_dict
-    from alda.perf.runtime import tune_allocator
-    from alda.run.loop import Trainer, make_config, resume_config
-
-    tune_allocator()
-    import_agent_modules(spec.get("imports", []))  # this worker may be on another node
-    root_dir, name = Path(root), spec["name"]
-    try:
-        lease = Lease.acquire(root_dir / ".leases" / f"{name}.json")
-    except LeaseWriteError as exc:
-        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
-            return {"status": "disk full", "error": str(exc)}
-        raise
-    if lease is None:
-        return {"status": "busy"}
-    if stop_file(root_dir, name).exists():  # queued when its driver was stopped
-        lease.release()
-        return {"status": "stopped"}
-    run = root_dir / name
-    held = Lease.holder(run / RUN_LOCK)
-    if held is not None and (held.get("host"), held.get("pid")) != (socket.gethostname(),
-                                                                   os.getpid()):
-        # The run's own lock outlives its sweep lease by up to a heartbeat (a lost node's
-        # process), or `alda train --resume` holds it: busy, not a failed attempt.
-        lease.release()
-        return {"status": "busy"}
-    # meta.json's command: what this grid point is, not the Ray worker's own argv
-    os.environ[COMMAND_ENV] = (f"alda sweep grid point {name} of {root_dir}: "
-                               + shlex.join(["alda", "train", "--config", spec["preset"],
-                                             "--out", str(run), *spec["overrides"]]))
-    log = root_dir / ".logs" / f"{name}.log"
-    logged = False
-    try:
-        log.parent.mkdir(parents=True, exist_ok=True)
-        cfg = make_config(spec["preset"], spec["overrides"])
-        differences = config_mismatch(run, _as_written(to_dict(cfg)))
-        if differences:
-            return {"status": "mismatch", "differences": differences}
-        state = run_state(run)
-        if state == "done":
-            return {"status": "done"}
-        with _RunLog(log) as out, contextlib.redirect_stdout(out), \
-                contextlib.redirect_stderr(out):
-            print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {state} run on "
-                  f"{socket.gethostname()} pid {os.getpid()}", flush=True)
-            try:
-                if state == "resumable":
-                    trainer = Trainer(resume_config(run), run, resume=True)
-                else:
-                    if state == "aborted":  # killed before its first checkpoint: kept aside
-                        aside = root_dir / ".aborted" / (
-                            f"{name}-{time.strftime('%Y%m%d-%H%M%S')}")
-                        aside.parent.mkdir(parents=True, exist_ok=True)
-                        shutil.move(str(run), str(aside))
-                        print(f"moved the unfinished attempt without a checkpoint to {aside}")
-                    trainer = Trainer(cfg, run)
-                with stops_when_asked(trainer, stop_file(root_dir, name)):
-                    result = trainer.run()
-            except Exception as exc:  # into the run's log, for the driver's report
-                print(f"alda: error: {type(exc).__name__}: {exc}", flush=True)
-                logged = True  # not again below
-                raise
-        return {"status": "stopped" if result.get("stopped") else "done"}
-    except Exception as exc:
-        full = disk_full_error(exc)
-        if full is None:
-            if not logged:  # the task failed before its run could say why
-                with contextlib.suppress(Exception), _RunLog(log) as out:
-                    out.write(f"*** {time.strftime('%Y-%m-%d %H:%M:%S')} the task on "
-                              f"{socket.gethostname()} pid {os.getpid()} failed:\n"
-                              + "".join(traceback.format_exception(
-                                  type(exc), exc, exc.__traceback__)))
-            raise
-        return {"status": "disk full", "error": full}  # the driver stops the sweep
-    finally:
-        lease.release()
-
-
-class _RunLog:
-    """A run's console log (`ROOT/.logs/<run>.log`, appended to) that a full disk does not
-    end: what cannot be written is dropped, so the run reaches its own writes, whose
-    failure keeps its last checkpoint and says so (alda/run/checkpoints.py)."""
-
-    def __init__(self, path: Path) -> None:
-        self.file = open(path, "a", buffering=1)  # closed by __exit__
-
-    def write(self, text: str) -> int:
-        with contextlib.suppress(OSError):
-            self.file.write(text)
-        return len(text)
-
-    def flush(self) -> None:
-        with contextlib.suppress(OSError):
-            self.file.flush()
-
-    def __getattr__(self, attr: str) -> Any:  # isatty, fileno, encoding: the file's
-        if attr == "file":  # not opened
-            raise AttributeError(attr)
-        return getattr(self.file, attr)
-
-    def __enter__(self) -> _RunLog:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        with contextlib.suppress(OSError):
-            self.file.close()
-
-
-_DISK_FULL = re.compile(r"disk full|disk is full|not enough disk", re.IGNORECASE)
-
-
-def disk_full_error(exc: BaseException | None) -> str | None:
-    """The message of a full disk (or quota) that `exc`, or an error it arose from, is,
-    or None: an OSError ENOSPC/EDQUOT, or alda's own one-line errors about the disk (a
-    checkpoint or CSV row that could not be written, a run refused for want of space)."""
-    seen: set[int] = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
-            return f"{exc.strerror or 'disk full'}: {exc.filename or exc}"
-        if isinstance(exc, AldaError) and _DISK_FULL.search(str(exc)):
-            return str(exc).strip().splitlines()[0]
-        exc = exc.__cause__ or exc.__context__
-    return None
-
-
-def describe_disk(path: Path) -> str:
-    """'the filesystem DEVICE (TYPE) mounted at MOUNT, F MB of T MB free' holding `path`."""
-    where = Path(os.path.abspath(path))
-    while not where.exists() and where != where.parent:
-        where = where.parent
-    mount = where
-    while not os.path.ismount(mount) and mount != mount.parent:
-        mount = mount.parent
-    device = kind = "?"
-    with contextlib.suppress(OSError, ValueError):
-        for line in Path("/proc/mounts").read_text().splitlines():
-            fields = line.split()
-            if len(fields) > 2 and fields[1] == str(mount):
-                device, kind = fields[0], fields[2]  # the last mount there is the one seen
-    try:
-        usage = shutil.disk_usage(where)
-        space = f"{usage.free / 1e6:.1f} MB of {usage.total / 1e6:.1f} MB free"
-    except OSError as exc:
-        space = f"its free space unknown ({exc.strerror or exc})"
-    name = device if device == kind else f"{device} ({kind})"
-    return f"the filesystem {name} mounted at {mount}, {space}"
+from alda.sweep.execution import DISK_FULL, describe_disk, execute_run, stop_file
+from alda.sweep.root import check_root, config_mismatch, describe_mismatch, run_state
+from alda.sweep.spec import Sweep, load_sweep, select_runs
 
 
 # ------------------------------------------------------------------------------ progress
@@ -937,6 +217,28 @@ def preflight(path: str | Path, root: str | Path, address: str | None = None,
     if address is None:
         check_resources(sweep, local_resources())
     return sweep
+
+
+
+def check_resources(sweep: Sweep, nodes: list[dict[str, float]]) -> None:
+    """Some node must offer one run's CPUs and GPUs."""
+    if not any(n.get("CPU", 0) >= sweep.cpus and n.get("GPU", 0) >= sweep.gpus for n in nodes):
+        have = ", ".join(f"{n.get('CPU', 0):g} CPUs/{n.get('GPU', 0):g} GPUs" for n in nodes)
+        raise AldaError(f"no node can run one of this sweep's runs: each needs "
+                        f"{sweep.cpus:g} CPUs and {sweep.gpus:g} GPUs; the nodes have {have} "
+                        "(lower the sweep file's resources:, or give the --address of a "
+                        "cluster that has them)")
+
+
+def local_resources() -> list[dict[str, float]]:
+    """What a local Ray instance started here would offer."""
+    gpus = 0
+    with contextlib.suppress(Exception):
+        import torch
+
+        gpus = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    return [{"CPU": float(os.cpu_count() or 1), "GPU": float(gpus)}]
+
 
 
 def _drive(ray: Any, root: Path, sweep: Sweep, refresh_s: float, report: bool) -> int:
@@ -1116,7 +418,7 @@ class _Driver:
         """Keep the error's last line; retry while attempts are left, else failed."""
         message = str(exc).strip().splitlines()
         self.status[name].error = message[-1] if message else type(exc).__name__
-        full = next((line for line in message if _DISK_FULL.search(line)), None)
+        full = next((line for line in message if DISK_FULL.search(line)), None)
         if full is not None:  # a full disk the task could not say so itself
             self.disk_full(name, full.strip())
         elif self.stopping:  # no retry; its last checkpoint stays
@@ -1180,7 +482,7 @@ class _Driver:
 def _sweep_report(root: Path, done: list[Path]) -> str:
     """Write ROOT/report over the done runs and print where; returns what the summary line
     adds (how many runs the report holds, or that there is none)."""
-    from alda.report.build import report as write_report
+    from alda.report.command import report as write_report
 
     try:
         result = write_report([str(p) for p in done], root / "report")

@@ -1,0 +1,4 @@
+# cartpole-balance at the paper's scale: the comparison's protocol (paper.yaml).
+base: paper
+env:
+  task: cartpole-balance

@@ -1,0 +1,4 @@
+# finger-spin at the paper's scale: the comparison's protocol (paper.yaml).
+base: paper
+env:
+  task: finger-spin

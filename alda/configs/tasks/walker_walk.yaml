@@ -1,0 +1,4 @@
+# walker-walk at the paper's scale: the comparison's protocol (paper.yaml).
+base: paper
+env:
+  task: walker-walk
