@@ -117,6 +117,9 @@ class EnvConfig:
     train_suite: str = option("train", "suite the training episodes are collected in "
                               "(e.g. color_easy for SVEA's appendix variant); evaluation "
                               "suites are unchanged")
+    observation: str = option("pixels", "what the agent reads: pixels (rendered frames) or "
+                              "state (the task's state vector, for the state-based "
+                              "controls; train suite only)")
 
 
 @dataclass
@@ -687,7 +690,7 @@ def memory_problem(cfg: Config) -> str | None:
     observation stacks (3 x frame_stack channels) become float32."""
     t, e = cfg.train, cfg.env
     total = total_memory()
-    if total is None:
+    if total is None or e.observation == "state":  # a state vector: tens of bytes a step
         return None
     frames = replay_capacity(t)
     replay = frames * 3 * e.image_size ** 2
@@ -705,6 +708,29 @@ def memory_problem(cfg: Config) -> str | None:
 
 def _size(n: int) -> str:
     return f"{n / 1e9:.1f} GB" if n >= 1e8 else f"{n / 1e6:.1f} MB"
+
+
+def observation_problems(cfg: Config) -> list[str]:
+    """env.observation: pixels, or state with the train suite only (the other suites change
+    what a camera sees) and no videos of it."""
+    t, e = cfg.train, cfg.env
+    if e.observation not in ("pixels", "state"):
+        return [f"env.observation must be pixels or state, got {quoted(e.observation)}"]
+    if e.observation == "pixels":
+        return []
+    problems = []
+    for key, named in (("train.eval_suites", t.eval_suites), ("env.train_suite",
+                                                                [e.train_suite])):
+        other = [s for s in named if s != "train"]
+        if other:
+            problems.append(f"{key}: suite {quoted(other[0])} changes what a camera sees, and "
+                            "env.observation=state has no camera; the accepted value is "
+                            "train" + (" (train.eval_suites=[train])"
+                                       if key == "train.eval_suites" else ""))
+    if t.eval_video:
+        problems.append("train.eval_video=true records frames, and env.observation=state "
+                        "renders none; set it to false")
+    return problems
 
 
 def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
@@ -752,6 +778,7 @@ def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
         if bad:
             problems.append(f"{key}: unknown suite {quoted(bad[0])}; accepted: "
                             f"{', '.join(suites)}")
+    problems += observation_problems(cfg)
     if t.threads < 0:
         problems.append(f"train.threads must be >= 0 (0: torch's default), got "
                         f"{quoted(t.threads)}")

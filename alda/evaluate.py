@@ -53,7 +53,8 @@ def make_suite_env(env_cfg: EnvConfig, suite: str, seed: int):
 
     return make_env(env_cfg.task, suite=suite, seed=seed, image_size=env_cfg.image_size,
                     frame_stack=env_cfg.frame_stack, action_repeat=env_cfg.action_repeat,
-                    colors=env_cfg.colors, videos=env_cfg.videos, intensity=env_cfg.intensity)
+                    colors=env_cfg.colors, videos=env_cfg.videos, intensity=env_cfg.intensity,
+                    observation=env_cfg.observation)
 
 
 class ScriptedPolicy:

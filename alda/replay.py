@@ -10,6 +10,9 @@ to frame i+1 with action[i], reward[i], not_done[i].
 
 Memory per transition at 64x64 RGB: 12,288 bytes of frame plus action, reward, flags
 and the step index (see `bytes_per_transition`).
+
+`StateReplay` is the same stream for a state run (env.observation=state): a state vector
+per step in place of a frame.
 """
 
 from __future__ import annotations
@@ -106,9 +109,13 @@ class ReplayBuffer:
         self.has_next[slot] = False
         self.total += 1
 
+    def newest_frame(self, obs: np.ndarray) -> np.ndarray:
+        """What of an observation is stored: its newest frame (the stack is rebuilt)."""
+        return obs[-3:]
+
     def add_first(self, obs: np.ndarray) -> None:
         """Start an episode with its reset observation (its newest frame is stored)."""
-        self._write_frame(obs[-3:], 0)
+        self._write_frame(self.newest_frame(obs), 0)
 
     def add(self, action: np.ndarray, reward: float, next_obs: np.ndarray,
             terminated: bool) -> None:
@@ -121,7 +128,7 @@ class ReplayBuffer:
         self.rewards[prev] = reward
         self.not_done[prev] = 0.0 if terminated else 1.0
         self.has_next[prev] = True
-        self._write_frame(next_obs[-3:], int(self.episode_step[prev]) + 1)
+        self._write_frame(self.newest_frame(next_obs), int(self.episode_step[prev]) + 1)
 
     # ----------------------------------------------------------------- reading
     def __len__(self) -> int:
@@ -244,3 +251,65 @@ class ReplayBuffer:
             getattr(self, name)[: len(data)] = data
         self.total = int(meta["total"])
         self.rng.bit_generator.state = meta["rng"]
+
+
+@dataclass
+class StateBatch:
+    """A sample of state transitions, the fields the SAC core reads.
+
+    obs, next_obs: (B, D) float32 state vectors; action, reward, not_done as in `Batch`."""
+
+    obs: torch.Tensor
+    next_obs: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+    not_done: torch.Tensor
+
+    def to(self, device: torch.device | str) -> StateBatch:
+        return StateBatch(*(getattr(self, f).to(device, non_blocking=True) for f in
+                            ("obs", "next_obs", "action", "reward", "not_done")))
+
+
+class StateReplay(ReplayBuffer):
+    """The replay of a state run (`env.observation=state`): the stream as the pixel replay
+    keeps it, one float32 state vector (D,) per step in place of a frame, no stack (the
+    state is the observation). Sampling, `sample_sequences` (its `frames` are (B, L, D)
+    states), the sizes and the persistence (alda/run/replay_chunks.py reads the same
+    arrays) are the pixel replay's; `sample` returns a `StateBatch`."""
+
+    def __init__(self, capacity: int, state_dim: int, action_dim: int, seed: int = 0,
+                 batch_size: int = 128):
+        if capacity < 2:
+            raise ValueError(f"capacity must be at least 2, got {capacity}")
+        self.capacity = int(capacity)
+        self.frame_shape = (int(state_dim),)
+        self.action_dim = int(action_dim)
+        self.frame_stack = 1
+        self.frames = np.zeros((capacity, state_dim), dtype=np.float32)
+        self.actions = np.zeros((capacity, action_dim), dtype=np.float32)
+        self.rewards = np.zeros((capacity,), dtype=np.float32)
+        self.not_done = np.zeros((capacity,), dtype=np.float32)
+        self.episode_step = np.zeros((capacity,), dtype=np.int32)
+        self.has_next = np.zeros((capacity,), dtype=np.bool_)
+        self.total = 0
+        self.rng = np.random.default_rng(seed)
+        self.batch_size = int(batch_size)
+
+    def newest_frame(self, obs: np.ndarray) -> np.ndarray:
+        return obs
+
+    def stacks(self, pos: np.ndarray) -> np.ndarray:
+        """(N, D) states at positions `pos`."""
+        return self.frames[pos % self.capacity]
+
+    def sample(self, batch_size: int | None = None) -> StateBatch:  # type: ignore[override]
+        """A batch of transitions drawn uniformly, as the pixel replay draws them."""
+        pos = self.sample_positions(batch_size or self.batch_size)
+        slot = pos % self.capacity
+        return StateBatch(
+            obs=torch.from_numpy(self.frames[slot]),
+            next_obs=torch.from_numpy(self.frames[(pos + 1) % self.capacity]),
+            action=torch.from_numpy(self.actions[slot]),
+            reward=torch.from_numpy(self.rewards[slot][:, None]),
+            not_done=torch.from_numpy(self.not_done[slot][:, None]),
+        )

@@ -25,6 +25,15 @@ SMALL = {"hidden_dim": 32, "embedding_size": 32}
 BUILT_IN = tuple(n for n, cls in AGENTS.items() if cls.__module__.startswith("alda.agents."))
 
 
+# The observation an agent reads (pixels unless its class says otherwise): its runs and
+# environments here are of that kind; the conv-stack tests are of the pixel agents.
+def observation_of(name: str) -> str:
+    return getattr(AGENTS[name], "observation", "pixels")
+
+
+PIXEL_AGENTS = tuple(n for n in BUILT_IN if observation_of(n) == "pixels")
+
+
 def random_batch(b: int = 4, action_dim: int = 2, seed: int = 0) -> Batch:
     g = torch.Generator().manual_seed(seed)
     return Batch(obs=torch.randint(0, 256, (b, *OBS), generator=g, dtype=torch.uint8),
@@ -100,7 +109,12 @@ def test_every_agent_trains_checkpoints_and_resumes(tmp_path, name):
     if name == "repo":
         return
     loaded = load_agent(ckpt)
-    env = make_env("cartpole-balance", image_size=obs_side(name), action_repeat=25)
+    env = make_env("cartpole-balance", image_size=obs_side(name), action_repeat=25,
+                   observation=observation_of(name))
+    if observation_of(name) == "state":  # no frames: one clear reason, nothing analysed
+        with pytest.raises(AldaError, match="reads the task's state vector, not frames"):
+            analyze(loaded.agent.eval(), env, tmp_path / "analysis", frames=50, quiet=True)
+        return
     summary = analyze(loaded.agent.eval(), env, tmp_path / "analysis", frames=50, quiet=True)
     assert "disentanglement.csv" in summary["files"], summary["skipped"]
     assert set(summary["disentanglement"]) >= {"train/encoder_output"}
@@ -321,7 +335,8 @@ def test_each_agent_declares_what_alda_analyze_reads():
     expected = {"alda": full, "alda_cg": full, "alda_framestack": full, "qlae": full,
                 "bioae": full, "sac": {"frame_latents"}, "svea": {"frame_latents"},
                 "sac_ae": {"frame_latents", "decode_latents"},
-                "darla": {"frame_latents", "decode_latents"}, "repo": set()}
+                "darla": {"frame_latents", "decode_latents"}, "repo": set(),
+                "sac_state": set(), "repo_state": set()}
     for name, parts in expected.items():
         agent_cls = AGENTS[name]
         declared = {p for p in ANALYSIS_PARTS
@@ -435,7 +450,7 @@ def conv_calls(agent) -> list[tuple[bool, bool]]:
     return seen
 
 
-@pytest.mark.parametrize("name", BUILT_IN)
+@pytest.mark.parametrize("name", PIXEL_AGENTS)
 def test_every_agent_runs_its_conv_stacks_in_bf16_and_matches_fp32(name):
     ref, bf16 = tiny_pair(name, {"precision": "bf16"})
     assert ref.conv_stacks and bf16.fast.precision(torch.device("cpu")) == "bf16"
@@ -452,7 +467,7 @@ def test_every_agent_runs_its_conv_stacks_in_bf16_and_matches_fp32(name):
     assert seen and all(autocast for autocast, _ in seen)
 
 
-@pytest.mark.parametrize("name", BUILT_IN)
+@pytest.mark.parametrize("name", PIXEL_AGENTS)
 def test_every_agent_takes_channels_last_layers_with_the_same_numbers(name):
     side, settings = tiny_agent_settings(name)
     layers = list(make(name, (9, side, side), 2, settings).conv_layers())
@@ -465,7 +480,7 @@ def test_every_agent_takes_channels_last_layers_with_the_same_numbers(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", BUILT_IN)
+@pytest.mark.parametrize("name", PIXEL_AGENTS)
 def test_every_agent_compiles_its_conv_stacks_with_the_same_numbers(name):
     ref, compiled = tiny_pair(name, {"compile": "default"})
     for m_ref, m_compiled in paired_steps(ref, compiled):

@@ -175,18 +175,23 @@ def test_a_preset_may_start_from_another_and_set_only_what_differs(tmp_path):
 FIXTURE = Path(__file__).parent / "data" / "preset_configs.json"
 # Keys dropped since the fixture was written because they did nothing for the agent.
 DEAD = {"qlae": ("beta",), "sac_ae": ("embedding_size",)}
+# Presets added since, and the key they brought: the state-based controls (issue 61), whose
+# env.observation every earlier preset resolves to pixels.
+ADDED = ("state_repo_control", "state_sac_ball_in_cup_catch_cpu", "state_sac_control")
 
 
 def test_every_preset_of_before_composition_resolves_exactly_as_it_did():
     from alda.config import to_dict
 
     before = json.loads(FIXTURE.read_text())["presets"]
-    assert sorted(before) == preset_names()  # no preset name lost, none added unseen
+    # no preset name lost, none added unseen
+    assert sorted(before) == [n for n in preset_names() if n not in ADDED]
     for name, entry in before.items():
         expected = entry["config"]
         for key in DEAD.get(expected["agent_name"], ()):
             del expected["agent"][key]
         resolved = to_dict(make_config(name, entry["overrides"]))
+        assert resolved["env"].pop("observation") == "pixels"
         # Key order too: config.yaml is written in it.
         assert json.dumps(resolved) == json.dumps(expected), name
 

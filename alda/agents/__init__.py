@@ -43,9 +43,11 @@ from alda.agents.darla import DARLA
 from alda.agents.pixel_sac import PixelSAC
 from alda.agents.qlae import SACQLAE
 from alda.agents.repo import RePo
+from alda.agents.repo_state import StateRePo
 from alda.agents.sac import SAC, SACConfig
 from alda.agents.sac_ae import SACAE
 from alda.agents.sac_alda import SACALDA, ALDAConfig
+from alda.agents.sac_state import StateSAC
 from alda.agents.svea import SVEA
 from alda.config import Config, SpeedConfig, agent_config, build_dataclass
 from alda.errors import AldaError
@@ -98,8 +100,10 @@ def register(cls: type[Agent]) -> type[Agent]:
 #   alda: sac_alda.py     alda_cg: alda_cg.py     alda_framestack: alda_framestack.py
 #   sac: pixel_sac.py     qlae: qlae.py           bioae: bioae.py      sac_ae: sac_ae.py
 #   svea: svea.py         darla: darla.py         repo: repo.py
+# and the state-based controls (env.observation=state): sac_state: sac_state.py,
+# repo_state: repo_state.py.
 for _cls in (SACALDA, PixelSAC, ALDACriticGradients, ALDAFramestack, SACQLAE, SACBioAE,
-             SACAE, SVEA, DARLA, RePo):
+             SACAE, SVEA, DARLA, RePo, StateSAC, StateRePo):
     register(_cls)
 
 

@@ -263,7 +263,7 @@ class RePo(Agent):
     def embed(self, obs: torch.Tensor, compiled: bool = True) -> torch.Tensor:
         """Embeddings (N, dim) of the newest frame of each observation (N, 3k, H, W), or
         of single frames (N, 3, H, W). With `make_encoder`, the one place that reads
-        observations: the state control (scripts/state_repo_control.py) replaces both."""
+        observations: the state control (alda/agents/repo_state.py) replaces both."""
         return self.fast.run(self.encoder, obs[:, -3:], compiled=compiled)
 
     # ---------------------------------------------------------------- learning

@@ -7,6 +7,7 @@ from pathlib import Path
 import gymnasium as gym
 
 from alda.envs.dmc import Distraction, PixelDMC, parse_task
+from alda.envs.state import StateDMC, check_observation_kind
 from alda.errors import AldaError
 
 SUITES: tuple[str, ...] = (
@@ -71,8 +72,11 @@ def make_env(
     colors: str | Path | None = None,
     videos: str | Path | None = None,
     intensity: float = 0.025,
+    observation: str = "pixels",
 ) -> gym.Env:
-    """One pixel environment of ``task`` under ``suite`` (see docs/environments.md).
+    """One pixel environment of ``task`` under ``suite`` (see docs/environments.md), or
+    with ``observation="state"`` its state-vector twin (alda/envs/state.py; train suite
+    only, the frame settings unused).
 
     ``colors``: a presets file (.json or .pt) for color_easy/color_hard, or a folder
     holding ``color_easy.json`` / ``color_hard.pt`` etc.; ``videos``: an mp4
@@ -80,6 +84,8 @@ def make_env(
     ``intensity``: the distracting_cs difficulty.
     """
     check_suite(suite)
+    if check_observation_kind(observation) == "state":
+        return StateDMC(task, seed=seed, action_repeat=action_repeat, suite_name=suite)
     domain, _ = parse_task(task)
     if suite == "distracting_cs":
         intensity = check_intensity(intensity)

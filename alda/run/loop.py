@@ -5,7 +5,9 @@ burst of `seed_updates` updates), once; then one update per agent step. Evaluati
 `eval_every` steps on each suite with the mean action (alda/evaluate.py), metrics to CSV
 and TensorBoard, checkpoints at episode ends, a progress line. Every episode starts from
 reset(seed=f(run seed, episode index)), so a resumed run replays exactly the episodes the
-uninterrupted run would have seen.
+uninterrupted run would have seen. `env.observation` picks what the agent reads and the
+replay stores: frames (PixelDMC, ReplayBuffer) or the task's state vector (StateDMC,
+StateReplay; the state-based controls), through the same loop.
 
 The pieces, each on its own: `Schedule` (what happens at which step), `TrainState` (the
 loop's counters) and `Episode` (the episode in progress), which with the agent, the
@@ -41,7 +43,7 @@ from alda.errors import AldaError
 from alda.evaluate import Evaluator, SuiteResult, make_suite_env
 from alda.perf.fastpath import resolve_precision
 from alda.perf.runtime import allocator_state, configure_process, thread_policy
-from alda.replay import ReplayBuffer
+from alda.replay import ReplayBuffer, StateReplay
 from alda.run.checkpoints import CheckpointParts, RunCheckpoints, check_precision, import_run_agent
 from alda.run.directory import (
     config_from_run,
@@ -59,7 +61,29 @@ from alda.run.rng import Generators
 def make_config(preset: str | None = "cpu", overrides: list[str] | None = None) -> Config:
     """A preset (name or YAML path) plus `key=value` overrides, validated against the
     registered agents and the evaluation suites."""
-    return _make_config(preset, overrides, agent_configs=config_classes(), suites=SUITES)
+    cfg = _make_config(preset, overrides, agent_configs=config_classes(), suites=SUITES)
+    check_observation(cfg)
+    return cfg
+
+
+def check_observation(cfg: Config) -> None:
+    """The agent reads what the environment gives: an agent says which observation it
+    reads (its class's `observation`, pixels unless it says otherwise)."""
+    reads = getattr(agent_class(cfg.agent_name), "observation", "pixels")
+    if reads != cfg.env.observation:
+        raise AldaError(f"agent {cfg.agent_name} reads env.observation={reads}, and this "
+                        f"config has env.observation={cfg.env.observation}; set "
+                        f"env.observation={reads}")
+
+
+def make_replay(cfg: Config, obs_shape: tuple[int, ...], action_dim: int) -> ReplayBuffer:
+    """The run's replay: frames (env.observation=pixels) or state vectors (state)."""
+    t = cfg.train
+    if cfg.env.observation == "state":
+        return StateReplay(replay_capacity(t), obs_shape[0], action_dim, seed=t.seed,
+                           batch_size=t.batch_size)
+    return ReplayBuffer(replay_capacity(t), (3, *obs_shape[1:]), action_dim,
+                        cfg.env.frame_stack, seed=t.seed, batch_size=t.batch_size)
 
 
 def resume_config(run_dir: Path, overrides: list[str] | None = None) -> Config:
@@ -389,6 +413,7 @@ class Trainer:
         self.rng = np.random.default_rng(t.seed)  # random seed-phase actions
         if resume:
             import_run_agent(self.run_dir, cfg.agent_name)
+        check_observation(cfg)
         self.env = make_suite_env(cfg.env, cfg.env.train_suite, t.seed)
         obs_shape = self.env.observation_space.shape
         self.action_dim = int(self.env.action_space.shape[0])
@@ -404,8 +429,7 @@ class Trainer:
             print(f"alda: precision {self.precision} ({why}); {self.agent.name}'s "
                   f"pre-training phase: {pretrain} updates after {t.seed_steps} "
                   "random-action steps", flush=True)
-        self.replay = ReplayBuffer(replay_capacity(t), (3, *obs_shape[1:]), self.action_dim,
-                                   cfg.env.frame_stack, seed=t.seed, batch_size=t.batch_size)
+        self.replay = make_replay(cfg, obs_shape, self.action_dim)
         self.evaluator = Evaluator(cfg.env, t.eval_suites, t.seed, t.eval_workers)
         self.schedule = Schedule.from_config(t)
         self.state = TrainState()
