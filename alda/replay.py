@@ -81,7 +81,9 @@ class SequenceBatch:
 
 
 class ReplayBuffer:
-    def __init__(self, capacity: int, frame_shape: tuple[int, int, int], action_dim: int,
+    frame_dtype: type = np.uint8  # what one stored step is (a state replay's: float32)
+
+    def __init__(self, capacity: int, frame_shape: tuple[int, ...], action_dim: int,
                  frame_stack: int = 3, seed: int = 0, batch_size: int = 128):
         if capacity < frame_stack + 1:
             raise ValueError(f"capacity must be at least frame_stack + 1, got {capacity}")
@@ -89,7 +91,7 @@ class ReplayBuffer:
         self.frame_shape = tuple(frame_shape)
         self.action_dim = int(action_dim)
         self.frame_stack = int(frame_stack)
-        self.frames = np.empty((capacity, *frame_shape), dtype=np.uint8)
+        self.frames = np.zeros((capacity, *frame_shape), dtype=self.frame_dtype)
         self.actions = np.zeros((capacity, action_dim), dtype=np.float32)
         self.rewards = np.zeros((capacity,), dtype=np.float32)
         self.not_done = np.zeros((capacity,), dtype=np.float32)
@@ -277,23 +279,12 @@ class StateReplay(ReplayBuffer):
     states), the sizes and the persistence (alda/run/replay_chunks.py reads the same
     arrays) are the pixel replay's; `sample` returns a `StateBatch`."""
 
+    frame_dtype = np.float32
+
     def __init__(self, capacity: int, state_dim: int, action_dim: int, seed: int = 0,
                  batch_size: int = 128):
-        if capacity < 2:
-            raise ValueError(f"capacity must be at least 2, got {capacity}")
-        self.capacity = int(capacity)
-        self.frame_shape = (int(state_dim),)
-        self.action_dim = int(action_dim)
-        self.frame_stack = 1
-        self.frames = np.zeros((capacity, state_dim), dtype=np.float32)
-        self.actions = np.zeros((capacity, action_dim), dtype=np.float32)
-        self.rewards = np.zeros((capacity,), dtype=np.float32)
-        self.not_done = np.zeros((capacity,), dtype=np.float32)
-        self.episode_step = np.zeros((capacity,), dtype=np.int32)
-        self.has_next = np.zeros((capacity,), dtype=np.bool_)
-        self.total = 0
-        self.rng = np.random.default_rng(seed)
-        self.batch_size = int(batch_size)
+        super().__init__(capacity, (int(state_dim),), action_dim, frame_stack=1, seed=seed,
+                         batch_size=batch_size)
 
     def newest_frame(self, obs: np.ndarray) -> np.ndarray:
         return obs
