@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from alda.agents.base import Agent
+from alda.agents.base import Agent, reset_episode
 from alda.config import EnvConfig
 from alda.errors import AldaError
 from alda.run.logs import CSVLog
@@ -107,7 +107,7 @@ def run_episodes(agent: Agent | ScriptedPolicy, env: Any, episodes: int, seed: i
     try:
         for i in range(first, first + episodes):
             obs, _ = env.reset(seed=seed + i)
-            agent.reset()
+            reset_episode(agent)
             frames = [obs[-3:]] if (video_path and i == first) else None
             total, done = 0.0, False
             while not done:

@@ -51,9 +51,10 @@ def no_latent(run: Path) -> str | None:
     """Why `alda analyze` cannot read the run's agent (it has no per-frame latent, as
     RePo), or None."""
     from alda.agents import agent_class
+    from alda.agents.base import FrameLatents, lacks
 
     cls = agent_class(yaml.safe_load((run / "config.yaml").read_text())["agent_name"])
-    return None if cls.provides("frame_latents") else cls.missing("frame_latents")
+    return lacks(cls, FrameLatents)
 
 
 def final_checkpoint(run: Path) -> Path:

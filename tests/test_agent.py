@@ -119,7 +119,7 @@ def test_actor_loss_trains_only_actor_and_its_projection(agent):
 def test_alda_loss_trains_encoder_and_decoder_not_codebook(agent):
     agent.zero_grad(set_to_none=True)
     batch = random_batch()
-    loss, metrics = agent.autoencoder_loss(batch, agent.encode(batch).z_new)
+    loss, metrics = agent.representation.autoencoder_loss(batch, agent.encode(batch).z_new)
     loss.backward()
     trained = {n.split(".")[0] for n, p in agent.named_parameters()
                if p.grad is not None and p.grad.abs().sum() > 0}
@@ -215,7 +215,7 @@ def test_update_schedule_actor_and_targets_every_second_step():
 def test_one_encoder_pass_equals_separate_passes():
     """The fast path gives every loss and every parameter's update of the straightforward
     computation (each loss encoding its own full stacks)."""
-    from alda.perf.bench import SeparatePassesALDA
+    from alda.agents.sac_alda import SeparatePassesALDA
 
     torch.manual_seed(0)
     fast = make("alda", OBS, 2)
@@ -230,7 +230,7 @@ def test_one_encoder_pass_equals_separate_passes():
         torch.manual_seed(1)
         encoded = agent.encode(batch)
         c_loss, _ = agent.critic_loss(batch, encoded)
-        a_loss, _ = agent.autoencoder_loss(batch, encoded.z_new)
+        a_loss, _ = agent.representation.autoencoder_loss(batch, encoded.z_new)
         (c_loss + a_loss).backward()
         grads.append({n: p.grad.clone() for n, p in agent.named_parameters()
                       if p.grad is not None})

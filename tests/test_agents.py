@@ -153,7 +153,7 @@ def test_qlae_quantises_by_argmin_and_its_two_losses_train_codebook_and_encoder(
     assert agent.config.quantization_weight == 0.01 and agent.config.commitment_weight == 0.01
     batch = random_batch()
     z_new = agent.encode(batch).z_new
-    loss, metrics = agent.autoencoder_loss(batch, z_new)
+    loss, metrics = agent.representation.autoencoder_loss(batch, z_new)
     assert {"quantization", "commitment", "bce"} <= set(metrics)
     assert trained_by(agent, loss) == {"encoder", "decoder", "latent"}  # codebook moves
     # A zero quantisation weight would leave the codebook fixed: refused.
@@ -171,7 +171,7 @@ def test_bioae_latents_are_non_negative_and_its_energies_are_the_papers():
     assert torch.equal(agent.latent(z), torch.tensor([[0.0, 2.0, 0.5]]))
     batch = random_batch()
     z_new = agent.encode(batch).z_new
-    loss, m = agent.autoencoder_loss(batch, z_new)
+    loss, m = agent.representation.autoencoder_loss(batch, z_new)
     # Activity energy: 0.5 * sum of squared rectified latents, mean over frames.
     expected = (0.5 * torch.relu(z_new).pow(2)).sum(-1).mean()
     assert m["activity_energy"].item() == pytest.approx(expected.item(), rel=1e-6)
@@ -184,7 +184,7 @@ def test_bioae_latents_are_non_negative_and_its_energies_are_the_papers():
     # The critic reads the rectified latents detached: no gradient into the encoder.
     c_loss, _ = agent.critic_loss(batch, agent.encode(batch))
     assert "encoder" not in trained_by(agent, c_loss)
-    assert agent.autoencoder_optimizer.param_groups[0]["weight_decay"] == 0.0
+    assert agent.optimizers()["autoencoder"].param_groups[0]["weight_decay"] == 0.0
 
 
 def test_framestack_encodes_and_reconstructs_the_9_channel_stack_without_history_encoder():
@@ -199,7 +199,7 @@ def test_framestack_encodes_and_reconstructs_the_9_channel_stack_without_history
     assert encoded.z_new.shape == (4, 12) and encoded.z_obs.shape == (4, 1, 12)
     logits = agent.fast.decode(agent.decoder, encoded.z_new)
     assert logits.shape == batch.obs.shape  # the whole stack is reconstructed
-    loss, _ = agent.autoencoder_loss(batch, encoded.z_new)
+    loss, _ = agent.representation.autoencoder_loss(batch, encoded.z_new)
     assert trained_by(agent, loss) == {"encoder", "decoder"}
     c_loss, _ = agent.critic_loss(batch, agent.encode(batch))
     assert trained_by(agent, c_loss) == {"critic", "critic_projection", "latent"}
@@ -245,9 +245,9 @@ def test_sac_ae_autoencoder_losses_and_what_trains_what():
     assert agent.actor_projection.net[0].weight.data_ptr() != \
         agent.critic_projection.net[0].weight.data_ptr()
     batch = random_batch()
-    assert agent.decoder(agent.feature(batch.obs)).shape == batch.obs.shape
-    loss, m = agent.reconstruction_loss(batch)
-    h = agent.feature(batch.obs)
+    assert agent.decoder(agent.representation.feature(batch.obs)).shape == batch.obs.shape
+    loss, m = agent.representation.reconstruction_loss(batch)
+    h = agent.representation.feature(batch.obs)
     assert m["latent_l2"].item() == pytest.approx((0.5 * h.pow(2).sum(1)).mean().item(),
                                                   rel=1e-5)
     assert loss.item() == pytest.approx(m["reconstruction_mse"].item()
@@ -262,7 +262,7 @@ def test_sac_ae_autoencoder_losses_and_what_trains_what():
     owned = {id(p) for g in agent.actor_optimizer.param_groups for p in g["params"]}
     assert {id(p) for p in agent.actor_projection.parameters()} <= owned
     assert not owned & {id(p) for p in agent.encoder.parameters()}
-    enc = {id(p) for g in agent.encoder_optimizer.param_groups for p in g["params"]}
+    enc = {id(p) for g in agent.optimizers()["encoder"].param_groups for p in g["params"]}
     assert enc == {id(p) for m in (agent.encoder, agent.critic_projection)
                    for p in m.parameters()}
     # An actor step moves the actor's readout and leaves the convolutions as they were.
@@ -274,8 +274,8 @@ def test_sac_ae_autoencoder_losses_and_what_trains_what():
     assert all(torch.equal(a, b) for a, b in zip(convs, agent.encoder.parameters()))
     assert not all(torch.equal(a, b) for a, b in zip(readout,
                                                      agent.actor_projection.parameters()))
-    assert agent.decoder_optimizer.param_groups[0]["weight_decay"] == pytest.approx(1e-7)
-    assert agent.encoder_optimizer.param_groups[0]["weight_decay"] == 0
+    assert agent.optimizers()["decoder"].param_groups[0]["weight_decay"] == pytest.approx(1e-7)
+    assert agent.optimizers()["encoder"].param_groups[0]["weight_decay"] == 0
     m = agent.update_batch(batch, 0)
     assert "reconstruction_mse" in m and np.isfinite(list(m.values())).all()
 
@@ -314,7 +314,7 @@ def test_svea_without_augmentation_trains_on_the_shifted_clean_view_only():
     agent = make("svea", OBS, 2, {"hidden_dim": 32, "augmentation": "none"})
     batch = random_batch()
     views = agent.encode(batch)
-    assert views.augmented is None and agent.overlay is None
+    assert views.augmented is None and agent.representation.overlay is None
     loss, m = agent.critic_loss(batch, views)
     assert "critic_loss_augmented" not in m
     assert loss.item() == pytest.approx(1.0 * m["critic_loss_clean"].item(), rel=1e-6)
@@ -329,9 +329,12 @@ def test_svea_overlay_without_images_names_the_two_ways_out():
 
 
 def test_each_agent_declares_what_alda_analyze_reads():
-    from alda.agents.base import ANALYSIS_PARTS, Agent
+    from alda.agents.base import ANALYSIS_PARTS, DecodesLatents, FrameLatents, LatentModel
 
-    full = set(ANALYSIS_PARTS)
+    capabilities = {"frame_latents": FrameLatents, "latent_model": LatentModel,
+                    "decode_latents": DecodesLatents}
+    assert set(capabilities.values()) == set(ANALYSIS_PARTS)
+    full = set(capabilities)
     expected = {"alda": full, "alda_cg": full, "alda_framestack": full, "qlae": full,
                 "bioae": full, "sac": {"frame_latents"}, "svea": {"frame_latents"},
                 "sac_ae": {"frame_latents", "decode_latents"},
@@ -339,8 +342,8 @@ def test_each_agent_declares_what_alda_analyze_reads():
                 "sac_state": set(), "repo_state": set()}
     for name, parts in expected.items():
         agent_cls = AGENTS[name]
-        declared = {p for p in ANALYSIS_PARTS
-                    if getattr(agent_cls, p) is not getattr(Agent, p)}
+        declared = {p for p, capability in capabilities.items()
+                    if issubclass(agent_cls, capability)}
         assert declared == parts, name
 
 
@@ -407,6 +410,7 @@ def paired_steps(ref, other, steps: int = 2) -> list[tuple[dict, dict]]:
     of both agents on the same batches with the same sampling noise, each from the same
     weights and optimiser states (the reference's), so that each update's metrics differ
     only by how that update computes."""
+    from alda.agents.base import pretrain_update
     from alda.perf.bench import OneBatch
 
     out = []
@@ -416,7 +420,7 @@ def paired_steps(ref, other, steps: int = 2) -> list[tuple[dict, dict]]:
         for agent in (ref, other):
             torch.manual_seed(10 + step)
             replay = OneBatch(batch)
-            pair.append(agent.pretrain_update(replay, step, 0) if step == 0
+            pair.append(pretrain_update(agent, replay, step, 0) if step == 0
                         else agent.update(replay, step))
         out.append(tuple(pair))
     return out

@@ -68,7 +68,7 @@ def test_stage_one_trains_the_vae_and_stage_two_never_touches_it():
     in_sac = {id(p) for o in agent.sac_optimizers().values()
               for g in o.param_groups for p in g["params"]}
     assert not vae & in_sac  # no stage-2 optimiser holds a beta-VAE parameter
-    agent.vae_optimizer.zero_grad(set_to_none=True)
+    agent.optimizers()["vae"].zero_grad(set_to_none=True)
     for step in range(4):
         agent.update(replay, step)
     assert all(p.grad is None for p in agent.vae.parameters())  # no gradient reached it
@@ -185,7 +185,7 @@ def test_masking_noise_masks_the_stated_fraction_of_pixels_in_every_channel(frac
     seen = []
     original = agent.dae.encoder.forward
     agent.dae.encoder.forward = lambda x: (seen.append(x.detach()), original(x))[1]
-    agent.dae_update(torch.full((8, 3, 32, 32), 200, dtype=torch.uint8))
+    agent.representation.dae_update(torch.full((8, 3, 32, 32), 200, dtype=torch.uint8))
     assert (seen[0][:, 0] == 0).float().mean().item() == pytest.approx(0.25, abs=0.05)
 
 
@@ -212,7 +212,7 @@ def test_the_agents_dae_target_is_the_l2_between_j_of_frame_and_of_its_reconstru
     agent = _dae_agent(beta=2.0)
     x = torch.rand(5, 3, 32, 32)
     torch.manual_seed(1)
-    loss, m = agent.vae_loss(x)
+    loss, m = agent.representation.vae_loss(x)
     # By hand, with the same noise: z = mu + eps sigma, x_hat = sigmoid(decoder(z)),
     # J = the DAE's encoder (its bottleneck code).
     torch.manual_seed(1)
@@ -232,7 +232,7 @@ def test_the_agents_dae_target_is_the_l2_between_j_of_frame_and_of_its_reconstru
 def test_the_beta_vae_loss_trains_the_beta_vae_through_the_frozen_dae_never_the_dae():
     torch.manual_seed(0)
     agent = _dae_agent()
-    loss, _ = agent.vae_loss(torch.rand(4, 3, 32, 32))
+    loss, _ = agent.representation.vae_loss(torch.rand(4, 3, 32, 32))
     dae = list(agent.dae.parameters())
     grads = torch.autograd.grad(loss, dae + list(agent.vae.decoder.parameters()),
                                 allow_unused=True, retain_graph=True)
@@ -242,24 +242,24 @@ def test_the_beta_vae_loss_trains_the_beta_vae_through_the_frozen_dae_never_the_
     loss.backward()
     assert all(p.grad is None for p in dae)
     before = {k: v.clone() for k, v in agent.dae.state_dict().items()}
-    agent.vae_update(torch.randint(0, 256, (8, 3, 32, 32), dtype=torch.uint8))
+    agent.representation.vae_update(torch.randint(0, 256, (8, 3, 32, 32), dtype=torch.uint8))
     assert all(torch.equal(v, before[k]) for k, v in agent.dae.state_dict().items())
     vae = {id(p) for p in agent.vae.parameters()}
-    assert not vae & {id(p) for g in agent.dae_optimizer.param_groups for p in g["params"]}
+    assert not vae & {id(p) for g in agent.optimizers()["dae"].param_groups for p in g["params"]}
 
 
 def test_the_pixel_target_is_the_old_loss_and_has_no_dae():
     pixel = make("darla", OBS, 1, DARLAConfig(**DAE_SMALL))  # the default target
-    assert pixel.config.reconstruction == "pixel" and pixel.dae is None
+    assert pixel.config.reconstruction == "pixel" and pixel.representation.dae is None
     assert "dae" not in pixel.optimizers()
     assert not any(k.startswith("dae.") for k in pixel.state_dict())
     assert pixel.conv_stacks == ("vae.encoder", "vae.decoder")
-    assert pixel.pretrain_length(0, 30) == pixel.dae_length(30) + 30 * 64 // 8
-    assert pixel.dae_length(30) == 0
+    assert pixel.pretrain_length(0, 30) == pixel.representation.dae_length(30) + 30 * 64 // 8
+    assert pixel.representation.dae_length(30) == 0
     torch.manual_seed(0)
     x = torch.rand(5, 3, 32, 32)
     torch.manual_seed(1)
-    loss, m = pixel.vae_loss(x)
+    loss, m = pixel.representation.vae_loss(x)
     torch.manual_seed(1)
     with torch.no_grad():  # the loss as DARLA computed it before the DAE target
         mu, logvar = pixel.vae.encoder(x).chunk(2, dim=-1)
@@ -370,7 +370,7 @@ def test_the_daes_budget_follows_the_beta_vaes_with_a_floor():
     assert stage_one_dae_updates(DARLAConfig(reconstruction="dae", dae_updates=7), 10) == 7
     assert stage_one_dae_updates(DARLAConfig(), 1_600) == 0  # the pixel target: no DAE
     agent = _dae_agent(dae_updates=3, vae_updates=5)
-    assert agent.pretrain_length(0, 30) == 8 and agent.dae_length(30) == 3
+    assert agent.pretrain_length(0, 30) == 8 and agent.representation.dae_length(30) == 3
 
 
 def test_stage_two_from_a_dae_target_runs_stage_one(tmp_path, full_dae_darla):
@@ -378,7 +378,7 @@ def test_stage_two_from_a_dae_target_runs_stage_one(tmp_path, full_dae_darla):
     cfg = make_config("cpu", DAE_RUN[:-1] + ["agent.vae_updates=0",
                                              f"agent.vae_from={source}", "train.steps=40"])
     t = Trainer(cfg, tmp_path / "run", quiet=True)
-    assert t.agent.dae is None  # stage 1 is the other run's: no DAE to train here
+    assert t.agent.representation.dae is None  # stage 1 is the other run's: no DAE to train here
     saved = torch.load(source, weights_only=True)["agent"]["networks"]
     assert all(torch.equal(v, saved[f"vae.{k}"]) for k, v in t.agent.vae.state_dict().items())
     t.run()

@@ -19,6 +19,7 @@ from alda.agents.base import Agent
 from alda.cli import main
 from alda.config import option
 from alda.replay import ReplayBuffer
+from alda.run import loop
 from alda.run.loop import Trainer, make_config
 
 TINY = ["env.task=cartpole-balance", "env.action_repeat=25", "env.image_size=32",
@@ -67,8 +68,15 @@ class ToyAgent(Agent):
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"toy": self.optimizer}
 
+    # Recurrent (alda.agents.base): state kept while acting, here only the count of resets.
     def reset(self) -> None:
         self.resets += 1
+
+    def episode_state(self) -> dict[str, torch.Tensor]:
+        return {}
+
+    def load_episode_state(self, state: dict[str, torch.Tensor]) -> None:
+        pass
 
 
 register(ToyAgent)
@@ -164,15 +172,15 @@ def test_pretraining_phase_stopped_midway_resumes_exactly(tmp_path, monkeypatch)
     Trainer(make_config("cpu", common), tmp_path / "full", quiet=True).run()
 
     stopped = Trainer(make_config("cpu", common), tmp_path / "stopped", quiet=True)
-    original = stopped.agent.pretrain_update
+    original = loop.pretrain_update
 
-    def stop_after_three(replay, step, index):
-        metrics = original(replay, step, index)
+    def stop_after_three(agent, replay, step, index):
+        metrics = original(agent, replay, step, index)
         if index == 2:
             stopped._stop_signal = signal.SIGTERM
         return metrics
 
-    monkeypatch.setattr(stopped.agent, "pretrain_update", stop_after_three)
+    monkeypatch.setattr(loop, "pretrain_update", stop_after_three)
     assert stopped.run()["stopped"]
     state = torch.load(sorted((tmp_path / "stopped" / "checkpoints").glob("*.pt"))[-1],
                        weights_only=True)

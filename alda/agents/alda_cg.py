@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import torch
 
-from alda.agents.sac_alda import SACALDA, Latents
+from alda.agents.autoencoder_sac import AutoencoderSAC
+from alda.agents.sac_alda import ALDAConfig, ALDARepresentation, Latents
 from alda.replay import Batch
 
 
-class ALDACriticGradients(SACALDA):
-    name = "alda_cg"
+class CriticGradientsRepresentation(ALDARepresentation):
+    """ALDA's representation whose critic embedding keeps the encoder's gradient."""
 
     def critic_trains(self) -> list[torch.nn.Parameter]:
         return [*self.history_encoder.parameters(), *self.encoder.parameters()]
@@ -26,15 +27,20 @@ class ALDACriticGradients(SACALDA):
             z_next = self.encode_stack(batch.next_obs)
         return Latents(batch, z_obs, z_next, z_new=None)
 
-    def embed(self, encoded: Latents, role: str) -> torch.Tensor:
-        if role == "critic":  # the association reads the encoder output with its gradient
-            return self.history_encoder(self.latent(encoded.z_obs, detach_input=False))
-        if role == "actor":
-            return self.embed_latents(encoded.z_obs.detach())
-        return super().embed(encoded, role)
+    def critic_embedding(self, encoded: Latents) -> torch.Tensor:
+        # The association reads the encoder output with its gradient.
+        return self.history_encoder(self.latent(encoded.z_obs, detach_input=False))
 
-    def update_representation(self, batch: Batch, encoded: Latents, step: int
-                              ) -> dict[str, torch.Tensor]:
+    def actor_embedding(self, encoded: Latents) -> torch.Tensor:
+        return self.embed_latents(encoded.z_obs.detach())
+
+    def update(self, batch: Batch, encoded: Latents, step: int) -> dict[str, torch.Tensor]:
         z_new = self.fast.encode(self.encoder, batch.obs[:, -3:])
-        return super().update_representation(batch, Latents(batch, encoded.z_obs,
-                                                            encoded.z_next, z_new), step)
+        return super().update(batch, Latents(batch, encoded.z_obs, encoded.z_next, z_new),
+                              step)
+
+
+class ALDACriticGradients(AutoencoderSAC):
+    name = "alda_cg"
+    config_class = ALDAConfig
+    representation_class = CriticGradientsRepresentation

@@ -12,23 +12,29 @@ import copy
 
 import torch
 
-from alda.agents.sac_alda import SACALDA, Latents
+from alda.agents.autoencoder_sac import AutoencoderSAC
+from alda.agents.sac import Heads
+from alda.agents.sac_alda import ALDAConfig, ALDARepresentation, Latents
 from alda.networks import Decoder, Encoder
 from alda.replay import Batch
 
 
-class ALDAFramestack(SACALDA):
-    name = "alda_framestack"
+class FramestackRepresentation(ALDARepresentation):
+    """ALDA's representation of the whole stack at once."""
 
     def build_networks(self, channels: int, size: int) -> None:
-        """The stack layout: encoder and decoder of the whole stack, the association, the
-        heads on its output; targets of the encoder and the association."""
+        """The stack layout: encoder and decoder of the whole stack and the association."""
         c = self.config
         self.encoder = Encoder(c.num_latents, size, channels=channels)
         self.decoder = Decoder(c.num_latents, size, channels=channels)
         self.latent = self.make_latent()
-        self.build_sac(init=(self.encoder, self.decoder), critic_trains=(),
-                       feature_dim=c.num_latents)
+
+    def heads(self) -> Heads:
+        """The heads on the association's output; the critic trains its head only."""
+        return Heads(init=(self.encoder, self.decoder), feature_dim=self.config.num_latents)
+
+    def build_targets(self) -> None:
+        """Targets of the encoder and the association."""
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
         self.latent_target = copy.deepcopy(self.latent).requires_grad_(False)
 
@@ -52,5 +58,11 @@ class ALDAFramestack(SACALDA):
     def reconstruction_target(self, batch: Batch) -> torch.Tensor:
         return batch.obs  # the whole stack
 
-    def representation_targets(self) -> list[tuple[torch.nn.Module, torch.nn.Module]]:
+    def targets(self) -> list[tuple[torch.nn.Module, torch.nn.Module]]:
         return [(self.encoder, self.encoder_target), (self.latent, self.latent_target)]
+
+
+class ALDAFramestack(AutoencoderSAC):
+    name = "alda_framestack"
+    config_class = ALDAConfig
+    representation_class = FramestackRepresentation

@@ -2,8 +2,9 @@
 of frames to continuous latents, a latent model between encoder and decoder (ALDA's
 association, QLAE's quantisation, BioAE's rectification), a history encoder over the
 frame stack's latents, the SAC core's heads, and a decoder that reconstructs the newest
-frame. Each agent supplies its latent model (`make_latent`) and its loss
-(`autoencoder_loss`), and its config holds only the keys that do something for it.
+frame. Each agent's representation (an `AutoencoderRepresentation`) supplies its latent
+model (`make_latent`) and its loss (`autoencoder_loss`), and its config holds only the
+keys that do something for it.
 
 Forward pass (the paper's Algorithm 1): fold the frame stack into the batch, encode each
 frame, apply the latent model, unfold to (B, k, L), run the history encoder, then a
@@ -23,7 +24,7 @@ Update order: critic, actor (every `actor_update_freq` steps), autoencoder, targ
 actor and then encodes the observation again for the actor; here the actor reads the
 encoder as it was at the start of the update, so one pass of the online encoder over the
 batch's unique frames serves every loss (the release's separate passes are kept as
-`alda bench`'s reference computation, alda/perf/bench.py).
+`alda bench`'s reference computation, `SeparatePassesRepresentation` in sac_alda.py).
 """
 
 from __future__ import annotations
@@ -36,7 +37,15 @@ import torch
 from torch import nn
 
 from alda.agents.base import fused_optimizer
-from alda.agents.sac import SAC, SACConfig
+from alda.agents.sac import (
+    SAC,
+    Heads,
+    Representation,
+    SACConfig,
+    ShowsDecoder,
+    ShowsFrameLatents,
+    ShowsLatentModel,
+)
 from alda.config import option
 from alda.networks import Decoder, Encoder, HistoryEncoder, fold_frames, unfold_latents
 from alda.replay import Batch
@@ -88,36 +97,44 @@ class Latents:
     z_new: torch.Tensor | None  # None where an agent encodes it later (alda_cg)
 
 
-class AutoencoderSAC(SAC):
-    """The shared base; not registered itself (it has no latent model or loss)."""
+class AutoencoderRepresentation(Representation):
+    """The shared representation; an agent's subclass supplies its latent model
+    (`make_latent`) and its loss (`autoencoder_loss`)."""
 
     config: AutoencoderSACConfig
-    conv_stacks = ("encoder", "decoder")
 
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, config: Any = None):
-        config = config or self.config_class()
-        super().__init__(obs_shape, action_dim, config)
+    def __init__(self, obs_shape: tuple[int, ...], config: AutoencoderSACConfig):
+        super().__init__(obs_shape, config)
         channels, size = obs_shape[0], obs_shape[-1]
         if channels % 3:
             raise ValueError(f"obs_shape must be (3*frame_stack, H, W), got {obs_shape}")
         self.frame_stack = channels // 3
         self.build_networks(channels, size)
-        self.autoencoder_optimizer = fused_optimizer(
-            torch.optim.AdamW, [*self.encoder.parameters(), *self.decoder.parameters()],
-            lr=config.encoder_lr, weight_decay=config.encoder_weight_decay)
 
     def build_networks(self, channels: int, size: int) -> None:
-        """The per-frame layout: encoder and decoder of single frames, the latent model,
-        the history encoder, SAC's heads, and the targets of the critic's whole encoder
-        path (encoder, latent model, history encoder; the core adds the critic
-        projection), all moved with encoder_tau."""
+        """The per-frame layout: encoder and decoder of single frames, the latent model
+        and the history encoder."""
         c = self.config
         self.encoder = Encoder(c.num_latents, size)
         self.decoder = Decoder(c.num_latents, size)
         self.latent = self.make_latent()
         self.history_encoder = HistoryEncoder(c.num_latents, self.frame_stack, c.embedding_size)
-        self.build_sac(init=(self.encoder, self.decoder, self.history_encoder),
-                       critic_trains=self.critic_trains())
+
+    def heads(self) -> Heads:
+        return Heads(init=(self.encoder, self.decoder, self.history_encoder),
+                     critic_trains=tuple(self.critic_trains()))
+
+    def attach(self, agent: Any) -> None:
+        """The targets of the critic's whole encoder path (encoder, latent model, history
+        encoder; the core adds the critic projection), all moved with encoder_tau, then
+        the autoencoder's optimiser."""
+        super().attach(agent)
+        self.build_targets()
+        self.autoencoder_optimizer = fused_optimizer(
+            torch.optim.AdamW, [*self.encoder.parameters(), *self.decoder.parameters()],
+            lr=self.config.encoder_lr, weight_decay=self.config.encoder_weight_decay)
+
+    def build_targets(self) -> None:
         self.encoder_target = copy.deepcopy(self.encoder)
         self.latent_target = copy.deepcopy(self.latent)
         self.history_encoder_target = copy.deepcopy(self.history_encoder)
@@ -145,7 +162,7 @@ class AutoencoderSAC(SAC):
         return list(self.history_encoder.parameters())
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        return {**self.sac_optimizers(), "autoencoder": self.autoencoder_optimizer}
+        return {"autoencoder": self.autoencoder_optimizer}
 
     # ------------------------------------------------------------ representation
     def embed_latents(self, z_cont: torch.Tensor, target: bool = False) -> torch.Tensor:
@@ -162,15 +179,12 @@ class AutoencoderSAC(SAC):
         return unfold_latents(self.fast.encode(encoder, fold_frames(obs), compiled),
                               self.frame_stack)
 
-    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+    def observation_embedding(self, obs: torch.Tensor) -> torch.Tensor:
         return self.embed_latents(self.encode_stack(obs, compiled=False))
 
     # What `alda analyze` reads: the encoder's latents, the latent model, the decoder.
     def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
         return self.encode_stack(obs, compiled=False)
-
-    def latent_model(self) -> nn.Module:
-        return self.latent
 
     def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
         logits = self.decoder(z.float())[:, -3:]  # a whole-stack decoder: the newest frame
@@ -192,15 +206,20 @@ class AutoencoderSAC(SAC):
         z_next = torch.cat([z_obs[:, 1:], z_old[b * (k - 1):, None]], dim=1)
         return Latents(batch, z_obs, z_next, z_new)
 
-    def embed(self, encoded: Latents, role: str) -> torch.Tensor:
-        if role == "target":
-            return self.embed_latents(self.encode_stack(encoded.batch.next_obs, target=True),
-                                      target=True)
-        if role == "next":
-            return self.embed_latents(encoded.z_next)
-        return self.embed_latents(encoded.z_obs)  # "critic", "actor"
+    def critic_embedding(self, encoded: Latents) -> torch.Tensor:
+        return self.embed_latents(encoded.z_obs)
 
-    def representation_targets(self) -> list[tuple[nn.Module, nn.Module]]:
+    def actor_embedding(self, encoded: Latents) -> torch.Tensor:
+        return self.embed_latents(encoded.z_obs)  # the core detaches it
+
+    def next_embedding(self, encoded: Latents) -> torch.Tensor:
+        return self.embed_latents(encoded.z_next)
+
+    def target_embedding(self, encoded: Latents) -> torch.Tensor:
+        return self.embed_latents(self.encode_stack(encoded.batch.next_obs, target=True),
+                                  target=True)
+
+    def targets(self) -> list[tuple[nn.Module, nn.Module]]:
         return [(self.encoder, self.encoder_target), (self.latent, self.latent_target),
                 (self.history_encoder, self.history_encoder_target)]
 
@@ -208,8 +227,7 @@ class AutoencoderSAC(SAC):
         """What the decoder reconstructs: the newest frame of each stack."""
         return batch.obs[:, -3:]
 
-    def update_representation(self, batch: Batch, encoded: Latents, step: int
-                              ) -> dict[str, torch.Tensor]:
+    def update(self, batch: Batch, encoded: Latents, step: int) -> dict[str, torch.Tensor]:
         loss, metrics = self.autoencoder_loss(batch, encoded.z_new)
         optimizers = self.representation_optimizers()
         # As in the release: the critic's gradient on the codebook is cleared here, so
@@ -220,3 +238,11 @@ class AutoencoderSAC(SAC):
         for opt in optimizers:
             opt.step()
         return metrics
+
+
+class AutoencoderSAC(ShowsFrameLatents, ShowsLatentModel, ShowsDecoder, SAC):
+    """The SAC core over an autoencoder representation; not registered itself."""
+
+    config: AutoencoderSACConfig
+    conv_stacks = ("encoder", "decoder")
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")

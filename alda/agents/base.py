@@ -6,7 +6,7 @@ from __future__ import annotations
 import abc
 import contextlib
 from collections.abc import Iterator
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -31,10 +31,12 @@ class Agent(nn.Module, abc.ABC):
     and resume need nothing agent-specific. Register a new agent with
     `alda.agents.register`.
 
-    The training loop calls, in order: `reset()` at every episode start (training and
-    evaluation), `act` every step, the pre-training phase once when the random seed phase
-    ends (`pretrain_length` calls of `pretrain_update`), then `update(replay, step)` once
-    per agent step; the agent pulls what it needs from the replay buffer.
+    The training loop calls `act` every step, the pre-training phase once when the random
+    seed phase ends, then `update(replay, step)` once per agent step; the agent pulls what
+    it needs from the replay buffer. Optional capabilities are small protocols below,
+    checked by type: `Recurrent` (state while acting), `Pretrains` (a pre-training phase
+    of its own), and what `alda analyze` reads (`FrameLatents`, `LatentModel`,
+    `DecodesLatents`).
     """
 
     name: ClassVar[str]
@@ -101,22 +103,9 @@ class Agent(nn.Module, abc.ABC):
         """Action(s) in [-1, 1] for uint8 observation(s) (3k, H, W) or (N, 3k, H, W):
         a policy sample when `sample`, else the mean action (evaluation)."""
 
-    def reset(self) -> None:
-        """Called at every episode start, in training and evaluation: agents that keep
-        state while acting (a recurrent filter, say) clear it here."""
-
     def check_episode_length(self, agent_steps: int) -> None:
         """Raise AldaError when the agent's settings do not fit episodes of this many agent
         steps (a sequence longer than an episode, say). Default: anything fits."""
-
-    def episode_state(self) -> dict[str, torch.Tensor]:
-        """What `act` keeps across an episode's steps (a filter's belief), for a
-        checkpoint taken mid-episode and around an evaluation inside a training episode.
-        Default: nothing."""
-        return {}
-
-    def load_episode_state(self, state: dict[str, torch.Tensor]) -> None:
-        """Restore what `episode_state` returned."""
 
     @abc.abstractmethod
     def update(self, replay: ReplayBuffer, step: int) -> dict[str, float]:
@@ -129,57 +118,9 @@ class Agent(nn.Module, abc.ABC):
         bursts (RePo) overrides it."""
         return 1
 
-    def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
-        """Updates of the pre-training phase that runs once when the seed phase ends
-        (`seed_steps` random-action steps in the replay). Default: the seed-update burst,
-        `train.seed_updates` ordinary updates."""
-        return seed_updates
-
-    def pretrain_checkpoint_every(self) -> int:
-        """Updates of the pre-training phase between checkpoints (0: the phase is only
-        checkpointed when the run is stopped). A long phase (DARLA's stage 1) sets it."""
-        return 0
-
-    def pretrain_update(self, replay: ReplayBuffer, step: int, index: int) -> dict[str, float]:
-        """Update `index` of the pre-training phase (the loop logs, checkpoints and resumes
-        the phase by index). Default: an ordinary update at the seed phase's last step."""
-        return self.update(replay, step)
-
     @abc.abstractmethod
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         """Every optimiser by name (for checkpoints)."""
-
-    # ------------------------------------------- what `alda analyze` reads (optional)
-    # An agent overrides those it has; `provides` says which. The defaults say "not
-    # available", and `alda analyze` skips that part and lists why.
-    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
-        """uint8 stacks (B, 3k, H, W) -> the latents the agent computes per frame,
-        (B, k, L), oldest frame first (an agent that encodes the whole stack: (B, 1, L))."""
-        raise NotImplementedError(f"{self.name} has no per-frame latent")
-
-    def latent_model(self) -> nn.Module:
-        """The module that maps those latents to what the heads read (ALDA's association,
-        QLAE's quantisation, BioAE's rectification), applied per latent vector."""
-        raise NotImplementedError(f"{self.name} has no latent model")
-
-    def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
-        """(N, L) latents (after the latent model, where there is one) -> the newest
-        frame they decode to, uint8 (N, 3, H, W)."""
-        raise NotImplementedError(f"{self.name} has no decoder")
-
-    @classmethod
-    def provides(cls, part: str) -> bool:
-        """Whether this agent (class) implements the optional method `part`."""
-        if part not in ANALYSIS_PARTS:
-            raise ValueError(f"unknown part {part!r}; parts: {', '.join(ANALYSIS_PARTS)}")
-        return getattr(cls, part) is not getattr(Agent, part)
-
-    @classmethod
-    def missing(cls, part: str) -> str:
-        """Why `part` is not available (for what alda analyze lists as skipped)."""
-        return {"frame_latents": f"{cls.name} has no per-frame latent",
-                "latent_model": f"{cls.name} has no latent model",
-                "decode_latents": f"{cls.name} has no decoder"}[part]
 
     def train_state(self) -> dict[str, Any]:
         return {"networks": self.state_dict(),
@@ -191,7 +132,121 @@ class Agent(nn.Module, abc.ABC):
             opt.load_state_dict(state["optimizers"][k])
 
 
-ANALYSIS_PARTS = ("frame_latents", "latent_model", "decode_latents")
+# ------------------------------------------------------- optional capabilities, by type
+# An agent has a capability when its class implements the protocol's methods; the loop and
+# `alda analyze` check with isinstance (issubclass for a class), and what lacks one takes
+# the default below or is skipped, with the reason `lacks` gives.
+@runtime_checkable
+class FrameLatents(Protocol):
+    """Latents `alda analyze` reads."""
+
+    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
+        """uint8 stacks (B, 3k, H, W) -> the latents the agent computes per frame,
+        (B, k, L), oldest frame first (an agent that encodes the whole stack: (B, 1, L))."""
+
+
+@runtime_checkable
+class LatentModel(Protocol):
+    """A latent model between the frame latents and what the heads read."""
+
+    def latent_model(self) -> nn.Module:
+        """The module that maps those latents to what the heads read (ALDA's association,
+        QLAE's quantisation, BioAE's rectification), applied per latent vector."""
+
+
+@runtime_checkable
+class DecodesLatents(Protocol):
+    """A decoder of latents back to frames."""
+
+    def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
+        """(N, L) latents (after the latent model, where there is one) -> the newest
+        frame they decode to, uint8 (N, 3, H, W)."""
+
+
+@runtime_checkable
+class Pretrains(Protocol):
+    """A pre-training phase of its own, run once when the seed phase ends (the loop logs,
+    checkpoints and resumes it by index). Without one, the phase is the seed-update
+    burst: `train.seed_updates` ordinary updates at the seed phase's last step."""
+
+    def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
+        """Updates of the phase (`seed_steps` random-action steps are in the replay)."""
+
+    def pretrain_update(self, replay: ReplayBuffer, step: int, index: int
+                        ) -> dict[str, float]:
+        """Update `index` of the phase."""
+
+    def pretrain_checkpoint_every(self) -> int:
+        """Updates between the phase's checkpoints (0: only when the run is stopped)."""
+
+
+@runtime_checkable
+class Recurrent(Protocol):
+    """State kept while acting (a recurrent filter's belief)."""
+
+    def reset(self) -> None:
+        """Clear it: called at every episode start, in training and evaluation."""
+
+    def episode_state(self) -> dict[str, torch.Tensor]:
+        """It, for a checkpoint taken mid-episode and around an evaluation inside a
+        training episode."""
+
+    def load_episode_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore what `episode_state` returned."""
+
+
+# What `alda analyze` reads, and how it says an agent has not got it.
+ANALYSIS_PARTS: dict[type, str] = {FrameLatents: "has no per-frame latent",
+                                   LatentModel: "has no latent model",
+                                   DecodesLatents: "has no decoder"}
+
+
+def lacks(agent: Agent | type[Agent], capability: type) -> str | None:
+    """Why `agent` (an agent or its class) has not the analysis part `capability`, or
+    None where it has it."""
+    cls = agent if isinstance(agent, type) else type(agent)
+    if issubclass(cls, capability):
+        return None
+    if getattr(cls, "observation", "pixels") == "state":  # the state-based controls
+        return (f"{cls.name} reads the task's state vector, not frames: it "
+                f"{ANALYSIS_PARTS[capability]}")
+    return f"{cls.name} {ANALYSIS_PARTS[capability]}"
+
+
+def reset_episode(agent: Agent) -> None:
+    """An episode starts: a recurrent agent clears its state."""
+    if isinstance(agent, Recurrent):
+        agent.reset()
+
+
+def episode_state(agent: Agent) -> dict[str, torch.Tensor]:
+    """What a recurrent agent keeps across an episode's steps; nothing for others."""
+    return agent.episode_state() if isinstance(agent, Recurrent) else {}
+
+
+def load_episode_state(agent: Agent, state: dict[str, torch.Tensor]) -> None:
+    if isinstance(agent, Recurrent):
+        agent.load_episode_state(state)
+
+
+def pretrain_length(agent: Agent, seed_updates: int, seed_steps: int) -> int:
+    """Updates of the pre-training phase: the agent's own, or the seed-update burst."""
+    if isinstance(agent, Pretrains):
+        return agent.pretrain_length(seed_updates, seed_steps)
+    return seed_updates
+
+
+def pretrain_update(agent: Agent, replay: ReplayBuffer, step: int, index: int
+                    ) -> dict[str, float]:
+    """Update `index` of the pre-training phase: the agent's own, or an ordinary update."""
+    if isinstance(agent, Pretrains):
+        return agent.pretrain_update(replay, step, index)
+    return agent.update(replay, step)
+
+
+def pretrain_checkpoint_every(agent: Agent) -> int:
+    """Pre-training updates between checkpoints (0: only when the run is stopped)."""
+    return agent.pretrain_checkpoint_every() if isinstance(agent, Pretrains) else 0
 
 
 @contextlib.contextmanager

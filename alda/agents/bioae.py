@@ -16,7 +16,12 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from alda.agents.autoencoder_sac import AutoencoderSAC, AutoencoderSACConfig, psnr
+from alda.agents.autoencoder_sac import (
+    AutoencoderRepresentation,
+    AutoencoderSAC,
+    AutoencoderSACConfig,
+    psnr,
+)
 from alda.config import option
 from alda.replay import Batch
 
@@ -58,11 +63,10 @@ class BioAEConfig(AutoencoderSACConfig):
             raise ValueError("agent.activity_weight and weight_energy_weight must be >= 0")
 
 
-class SACBioAE(AutoencoderSAC):
-    name = "bioae"
-    config_class = BioAEConfig
+class BioAERepresentation(AutoencoderRepresentation):
+    """The autoencoder with rectified latents and BioAE's energies."""
+
     config: BioAEConfig
-    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")
 
     def make_latent(self) -> nn.Module:
         return RectifiedLatent()
@@ -87,3 +91,10 @@ class SACBioAE(AutoencoderSAC):
                 + c.weight_energy_weight * weights)
         return loss, {"bioae_loss": loss, "bce": bce, "activity_energy": activity,
                       "weight_energy": weights, "psnr": psnr(logits.detach(), target)}
+
+
+class SACBioAE(AutoencoderSAC):
+    name = "bioae"
+    config_class = BioAEConfig
+    config: BioAEConfig
+    representation_class = BioAERepresentation

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from torch import nn
@@ -36,7 +36,14 @@ from torch.nn import functional as F
 
 from alda.agents.base import frozen, fused_optimizer
 from alda.agents.darla_dae import DenoisingAutoencoder, beta_vae_dae_loss, dae_loss, mask_pixels
-from alda.agents.sac import SAC, SACConfig
+from alda.agents.sac import (
+    SAC,
+    Heads,
+    Representation,
+    SACConfig,
+    ShowsDecoder,
+    ShowsFrameLatents,
+)
 from alda.config import option
 from alda.errors import AldaError
 from alda.replay import Batch, ReplayBuffer
@@ -160,57 +167,52 @@ class DARLAConfig(SACConfig):
                              "agent.dae_updates null with it")
 
 
-class DARLA(SAC):
-    name = "darla"
-    config_class = DARLAConfig
-    config: DARLAConfig
-    conv_stacks = ("vae.encoder", "vae.decoder")
-    # Stage 1 of one beta-VAE update stands for the seed burst.
-    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16",
-                     "agent.vae_updates=1", "agent.vae_batch_size=4", "agent.latent_dim=4",
-                     "agent.vae_hidden=16")
+class DARLARepresentation(Representation):
+    """DARLA's vision: the beta-VAE (and the DAE of its target), trained in stage 1 and
+    frozen in stage 2, where the heads read its posterior means."""
 
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
-                 config: DARLAConfig | None = None):
-        config = config or DARLAConfig()
-        super().__init__(obs_shape, action_dim, config)
-        c = config
+    config: DARLAConfig
+
+    def __init__(self, obs_shape: tuple[int, ...], config: DARLAConfig):
+        super().__init__(obs_shape, config)
         self.frames = obs_shape[0] // 3
-        self.vae = BetaVAE(obs_shape[-1], c.latent_dim, c.vae_hidden)
-        if c.vae_from:
-            self.vae.load_state_dict(stage_one_model(c.vae_from))
+        self.vae = BetaVAE(obs_shape[-1], config.latent_dim, config.vae_hidden)
+        if config.vae_from:
+            self.vae.load_state_dict(stage_one_model(config.vae_from))
+
+    def heads(self) -> Heads:
         # Stage 2 trains nothing of the beta-VAE: the critic's optimiser gets none of it.
-        self.build_sac(init=(), critic_trains=(), feature_dim=self.frames * c.latent_dim)
+        return Heads(feature_dim=self.frames * self.config.latent_dim)
+
+    def attach(self, agent: Any) -> None:
+        super().attach(agent)
+        c = self.config
         self.vae_optimizer = fused_optimizer(torch.optim.Adam, self.vae.parameters(),
                                              lr=c.vae_lr)
         # The DAE exists only where this run's stage 1 uses it: a pixel-target run (every
         # checkpoint written before the DAE target) has the networks and optimisers it had.
         self.dae: DenoisingAutoencoder | None = None
         if c.reconstruction == "dae" and not c.vae_from:
-            self.dae = DenoisingAutoencoder(obs_shape[-1], c.dae_bottleneck, c.vae_hidden)
+            self.dae = DenoisingAutoencoder(self.obs_shape[-1], c.dae_bottleneck, c.vae_hidden)
             self.dae_optimizer = fused_optimizer(torch.optim.Adam, self.dae.parameters(),
                                                  lr=c.dae_lr)
-            self.conv_stacks = (*type(self).conv_stacks, "dae.encoder", "dae.decoder")
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         extra = {"dae": self.dae_optimizer} if self.dae is not None else {}
-        return {**self.sac_optimizers(), "vae": self.vae_optimizer, **extra}
+        return {"vae": self.vae_optimizer, **extra}
 
     # ---------------------------------------------------------------- stage 1
     def dae_length(self, seed_steps: int) -> int:
         """Stage 1's DAE updates (0 without a DAE), before the beta-VAE's."""
         return stage_one_dae_updates(self.config, seed_steps)
 
-    def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
+    def pretrain_length(self, seed_steps: int) -> int:
         return self.dae_length(seed_steps) + stage_one_updates(self.config, seed_steps)
-
-    def pretrain_checkpoint_every(self) -> int:
-        return self.config.vae_checkpoint_every
 
     def dae_update(self, frames: torch.Tensor) -> dict[str, float]:
         """One DAE step on uint8 frames (B, 3, H, W): masked frames in, clean frames out."""
         assert self.dae is not None
-        x = self.fast.images(frames.to(self.device))
+        x = self.fast.images(frames.to(self.agent.device))
         code = self.fast.run(self.dae.encoder, mask_pixels(x, self.config.dae_mask))
         loss, metrics = dae_loss(x, self.fast.decode(self.dae.decoder, code))
         self.dae_optimizer.zero_grad(set_to_none=True)
@@ -235,7 +237,7 @@ class DARLA(SAC):
 
     def vae_update(self, frames: torch.Tensor) -> dict[str, float]:
         """One beta-VAE step on uint8 frames (B, 3, H, W)."""
-        loss, metrics = self.vae_loss(self.fast.images(frames.to(self.device)))
+        loss, metrics = self.vae_loss(self.fast.images(frames.to(self.agent.device)))
         self.vae_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.vae_optimizer.step()
@@ -260,7 +262,7 @@ class DARLA(SAC):
         mu = self.fast.encode(self.vae.encoder, frames, compiled).chunk(2, dim=-1)[0]
         return mu.view(b, self.frames, -1)
 
-    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+    def observation_embedding(self, obs: torch.Tensor) -> torch.Tensor:
         return self.encode_stack(obs, compiled=False).flatten(1)
 
     def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
@@ -270,15 +272,48 @@ class DARLA(SAC):
     def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
         return (torch.sigmoid(self.vae.decoder(z.float())) * 255).round().byte()
 
+    # The frozen encoder: the target embedding is the online one.
+    def critic_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.encode_stack(batch.obs).flatten(1)
+
+    def next_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.encode_stack(batch.next_obs).flatten(1)
+
+    def target_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.encode_stack(batch.next_obs).flatten(1)
+
+
+class DARLA(ShowsFrameLatents, ShowsDecoder, SAC):
+    name = "darla"
+    config_class = DARLAConfig
+    config: DARLAConfig
+    representation_class = DARLARepresentation
+    conv_stacks = ("vae.encoder", "vae.decoder")
+    # Stage 1 of one beta-VAE update stands for the seed burst.
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16",
+                     "agent.vae_updates=1", "agent.vae_batch_size=4", "agent.latent_dim=4",
+                     "agent.vae_hidden=16")
+
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
+                 config: DARLAConfig | None = None):
+        super().__init__(obs_shape, action_dim, config)
+        if self.representation.dae is not None:
+            self.conv_stacks = (*type(self).conv_stacks, "dae.encoder", "dae.decoder")
+
+    def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
+        return self.representation.pretrain_length(seed_steps)
+
+    def pretrain_checkpoint_every(self) -> int:
+        return self.config.vae_checkpoint_every
+
+    def pretrain_update(self, replay: ReplayBuffer, step: int, index: int) -> dict[str, float]:
+        return self.representation.pretrain_update(replay, step, index)
+
     def load_train_state(self, state: dict) -> None:
         # Checkpoints written before the beta-VAE's decoder was stored once held it twice
         # (also as `decoder.*`): the same tensors, dropped here.
         networks = {k: v for k, v in state["networks"].items() if not k.startswith("decoder.")}
         super().load_train_state({**state, "networks": networks})
-
-    def embed(self, batch: Batch, role: str) -> torch.Tensor:
-        obs = batch.next_obs if role in ("next", "target") else batch.obs
-        return self.encode_stack(obs).flatten(1)
 
 
 STAGE_ONE_PASSES = 64  # the paper-scale preset: 50,000 updates of 64 on 50,000 frames
@@ -333,5 +368,6 @@ def stage_one_model(path: str) -> dict[str, torch.Tensor]:
             if k.startswith(prefix)}
 
 
-__all__ = ["BetaVAE", "DARLA", "DARLAConfig", "beta_vae_loss", "kl_to_standard_normal",
+__all__ = ["BetaVAE", "DARLA", "DARLAConfig", "DARLARepresentation", "beta_vae_loss",
+           "kl_to_standard_normal",
            "stage_one_dae_updates", "stage_one_updates"]

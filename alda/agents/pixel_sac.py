@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
-from alda.agents.sac import SAC, SACConfig
+from alda.agents.sac import SAC, Heads, Representation, SACConfig, ShowsFrameLatents
 from alda.config import option
 from alda.networks import Encoder, HistoryEncoder, fold_frames, unfold_latents
 from alda.replay import Batch
@@ -28,27 +29,28 @@ class PixelSACConfig(SACConfig):
             raise ValueError(f"impossible value for agent.num_latents: {self.num_latents}")
 
 
-class PixelSAC(SAC):
-    name = "sac"
-    config_class = PixelSACConfig
-    config: PixelSACConfig
-    conv_stacks = ("encoder",)
-    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")
+class PixelRepresentation(Representation):
+    """Per-frame encoder and history encoder, both trained by the critic."""
 
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
-                 config: PixelSACConfig | None = None):
-        config = config or PixelSACConfig()
-        super().__init__(obs_shape, action_dim, config)
-        c = config
+    config: PixelSACConfig
+
+    def __init__(self, obs_shape: tuple[int, ...], config: PixelSACConfig):
+        super().__init__(obs_shape, config)
         if obs_shape[0] % 3:
             raise ValueError(f"obs_shape must be (3*frame_stack, H, W), got {obs_shape}")
         self.frame_stack = obs_shape[0] // 3
-        self.encoder = Encoder(c.num_latents, obs_shape[-1])
-        self.history_encoder = HistoryEncoder(c.num_latents, self.frame_stack, c.embedding_size)
+        self.encoder = Encoder(config.num_latents, obs_shape[-1])
+        self.history_encoder = HistoryEncoder(config.num_latents, self.frame_stack,
+                                              config.embedding_size)
+
+    def heads(self) -> Heads:
         # The critic trains the whole representation.
-        self.build_sac(init=(self.encoder, self.history_encoder),
-                       critic_trains=[*self.encoder.parameters(),
-                                      *self.history_encoder.parameters()])
+        return Heads(init=(self.encoder, self.history_encoder),
+                     critic_trains=(*self.encoder.parameters(),
+                                    *self.history_encoder.parameters()))
+
+    def attach(self, agent: Any) -> None:
+        super().attach(agent)
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
         self.history_encoder_target = copy.deepcopy(self.history_encoder).requires_grad_(False)
 
@@ -59,21 +61,30 @@ class PixelSAC(SAC):
         return unfold_latents(self.fast.encode(encoder, fold_frames(obs), compiled),
                               self.frame_stack)
 
-    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+    def observation_embedding(self, obs: torch.Tensor) -> torch.Tensor:
         return self.history_encoder(self.encode_stack(obs, compiled=False))
 
     def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
         return self.encode_stack(obs, compiled=False)
 
-    def embed(self, batch: Batch, role: str) -> torch.Tensor:
-        if role == "target":
-            return self.history_encoder_target(self.encode_stack(batch.next_obs, target=True))
-        if role == "actor":  # read after the critic step; the core detaches it
-            with torch.no_grad():
-                return self.history_encoder(self.encode_stack(batch.obs))
-        obs = batch.next_obs if role == "next" else batch.obs
-        return self.history_encoder(self.encode_stack(obs))
+    def critic_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.history_encoder(self.encode_stack(batch.obs))
 
-    def representation_targets(self) -> list[tuple[torch.nn.Module, torch.nn.Module]]:
+    def next_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.history_encoder(self.encode_stack(batch.next_obs))
+
+    def target_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.history_encoder_target(self.encode_stack(batch.next_obs, target=True))
+
+    def targets(self) -> list[tuple[torch.nn.Module, torch.nn.Module]]:
         return [(self.encoder, self.encoder_target),
                 (self.history_encoder, self.history_encoder_target)]
+
+
+class PixelSAC(ShowsFrameLatents, SAC):
+    name = "sac"
+    config_class = PixelSACConfig
+    config: PixelSACConfig
+    representation_class = PixelRepresentation
+    conv_stacks = ("encoder",)
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")

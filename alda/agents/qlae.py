@@ -14,8 +14,8 @@ from typing import ClassVar
 import torch
 from torch.nn import functional as F
 
-from alda.agents.autoencoder_sac import AutoencoderSACConfig
-from alda.agents.sac_alda import SACALDA
+from alda.agents.autoencoder_sac import AutoencoderSAC, AutoencoderSACConfig
+from alda.agents.sac_alda import ALDARepresentation
 from alda.config import option
 from alda.latent import AssociativeLatent
 
@@ -55,10 +55,15 @@ class QLAEConfig(AutoencoderSACConfig):
                              "the codebook never moves")
 
 
-class SACQLAE(SACALDA):
-    name = "qlae"
-    config_class = QLAEConfig
+class QLAERepresentation(ALDARepresentation):
+    """ALDA's representation with the argmin quantisation for its association."""
 
     def make_latent(self) -> torch.nn.Module:
         c = self.config
         return QuantizedLatent(c.num_latents, c.values_per_latent)  # argmin: no beta
+
+
+class SACQLAE(AutoencoderSAC):
+    name = "qlae"
+    config_class = QLAEConfig
+    representation_class = QLAERepresentation

@@ -219,8 +219,16 @@ class RePo(Agent):
         return {"model": self.model_optimizer, "actor": self.actor_optimizer,
                 "value": self.value_optimizer, "beta": self.beta_optimizer}
 
+    # A pre-training phase of none (`Pretrains`): the first burst comes at the seed phase's
+    # end, on the schedule.
     def pretrain_length(self, seed_updates: int, seed_steps: int) -> int:
-        return 0  # the first burst comes at the seed phase's end, on the schedule
+        return 0
+
+    def pretrain_update(self, replay: ReplayBuffer, step: int, index: int) -> dict[str, float]:
+        return self.update(replay, step)
+
+    def pretrain_checkpoint_every(self) -> int:
+        return 0
 
     def check_episode_length(self, agent_steps: int) -> None:
         if self.config.sequence_length > agent_steps:
@@ -229,6 +237,7 @@ class RePo(Agent):
                             "repeat); sequences are stretches of one episode's steps")
 
     # ------------------------------------------------------------------ acting
+    # The filter's belief while acting (`Recurrent`).
     def reset(self) -> None:
         self._filter = None
 

@@ -52,8 +52,3 @@ class StateRePo(RePo):
 
     def embed(self, obs: torch.Tensor, compiled: bool = True) -> torch.Tensor:
         return self.encoder(obs.float())
-
-    @classmethod
-    def missing(cls, part: str) -> str:
-        return (f"{cls.name} reads the task's state vector, not frames: it has no "
-                "per-frame latent, latent model or decoder to analyse")

@@ -6,25 +6,19 @@ tanh-Gaussian actor, the clipped double-Q critic, the temperature, the soft TD t
 the target critic, their optimisers and the update schedule (critic every update, actor
 and temperature every `actor_update_freq`, targets every `target_update_freq`).
 
-An agent supplies the representation by overriding:
-- `encode(batch)`: whatever it computes once per update (ALDA: one encoder pass);
-- `embed(encoded, role)`: the embedding (B, E) the heads read, for role
-  "critic" (gradient into what the critic trains), "actor" (read after the critic step,
-  detached by the core), "next" (online, next observation, no gradient) or "target"
-  (target networks, next observation, no gradient);
-- `embed_observation(obs)`: the embedding of raw uint8 observations, for acting;
-- `representation_targets()`: its (online, target) module pairs, moved with encoder_tau;
-- `update_representation(batch, encoded, step)`: its own loss and optimiser step, run
-  after the actor (ALDA's reconstruction + commitment loss).
+An agent is the core plus a representation (`Representation`: what the heads read, its
+own loss step and targets), composed rather than inherited, as jaxrl2's
+`PixelMultiplexer(encoder=..., network=...)`: the paper agents differ only in the
+representation class they name.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -34,6 +28,7 @@ from torch.nn import functional as F
 from alda.agents.base import Agent, frozen, fused_optimizer, soft_update
 from alda.config import option
 from alda.networks import Actor, Critic, Projection, weight_init
+from alda.perf.fastpath import FastPath
 from alda.replay import ReplayBuffer
 
 
@@ -103,36 +98,139 @@ def soft_td_target(reward: torch.Tensor, not_done: torch.Tensor, discount: float
     return reward + not_done * discount * (torch.min(target_q1, target_q2) - alpha * next_log_pi)
 
 
+@dataclass
+class Heads:
+    """What a representation tells the core about the heads that read it.
+
+    `init`: the representation's modules, initialised (orthogonal Linear, delta-orthogonal
+    convolutions) before the heads, in this order. `critic_trains`: the representation's
+    parameters that the critic's loss trains. `feature_dim`: the width of its embeddings
+    (default: embedding_size), which the projections map to embedding_size (or
+    `projection_dim`, for agents whose source names that width otherwise)."""
+
+    init: tuple[nn.Module, ...] = ()
+    critic_trains: tuple[nn.Parameter, ...] = ()
+    feature_dim: int | None = None
+    projection_dim: int | None = None
+
+
+class Representation(nn.Module):
+    """What the SAC core's heads read: built (its networks) before the heads, `attach`ed
+    (its targets and optimisers) after them. Its modules are adopted by the agent under
+    their own names (`encoder`, `history_encoder`...), so checkpoints name them as the
+    agent's; the representation itself is not a submodule of the agent.
+
+    Per update the core calls `encode(batch)` once, then reads the embeddings (B, E) of
+    what it encoded: `critic_embedding` (gradient into what the critic trains),
+    `actor_embedding` (read after the critic step; the core detaches it),
+    `next_embedding` (online, next observation) and `target_embedding` (target networks,
+    next observation), the last two under no_grad; after the actor, `update` runs the
+    representation's own loss and optimiser step."""
+
+    def __init__(self, obs_shape: tuple[int, ...], config: Any):
+        super().__init__()
+        self.obs_shape, self.config = tuple(obs_shape), config
+
+    def heads(self) -> Heads:
+        """How the core builds the heads that read this representation."""
+        return Heads()
+
+    def attach(self, agent: SAC) -> None:
+        """Called once the core's heads exist: a subclass builds its targets and
+        optimisers here (after calling this), and reaches the agent's heads and fast path
+        through `self.agent`."""
+        object.__setattr__(self, "agent", agent)  # not a submodule: no cycle
+
+    @property
+    def fast(self) -> FastPath:
+        """The agent's fast path (what the run's speed section sets)."""
+        return self.agent.fast
+
+    def encode(self, batch: Any) -> Any:
+        """What the representation computes once per update; default: the batch."""
+        return batch
+
+    def critic_embedding(self, encoded: Any) -> torch.Tensor:
+        raise NotImplementedError
+
+    def actor_embedding(self, encoded: Any) -> torch.Tensor:
+        """Default: the critic's embedding again, after the critic step, no gradient."""
+        with torch.no_grad():
+            return self.critic_embedding(encoded)
+
+    def next_embedding(self, encoded: Any) -> torch.Tensor:
+        raise NotImplementedError
+
+    def target_embedding(self, encoded: Any) -> torch.Tensor:
+        raise NotImplementedError
+
+    def observation_embedding(self, obs: torch.Tensor) -> torch.Tensor:
+        """The embedding of raw uint8 observations, for acting."""
+        raise NotImplementedError
+
+    def critic_loss(self, q: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]],
+                    encoded: Any, target_q: torch.Tensor
+                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The critic's loss, `q` mapping an embedding to the two critics' values of the
+        batch's actions: the TD error of the critic embedding (SVEA adds its views)."""
+        q1, q2 = q(self.critic_embedding(encoded))
+        loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        return loss, {"critic_loss": loss, "q1": q1.mean(), "q2": q2.mean(),
+                      "target_q": target_q.mean()}
+
+    def targets(self) -> list[tuple[nn.Module, nn.Module]]:
+        """Its (online, target) module pairs, moved with encoder_tau."""
+        return []
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        """Its own optimisers by name (for checkpoints)."""
+        return {}
+
+    def update(self, batch: Any, encoded: Any, step: int) -> dict[str, torch.Tensor]:
+        """Its own loss and optimiser step, after the actor's (ALDA's reconstruction and
+        commitment); default: none."""
+        return {}
+
+
 class SAC(Agent):
-    """The SAC core. Subclasses build their representation in `__init__`, then call
-    `build_sac`, then build their own targets and optimisers."""
+    """The SAC core over a representation: a paper agent names its representation class
+    (`representation_class`, built from the observation shape and the config), and the
+    core builds the heads that read it."""
 
     config: SACCoreConfig  # SACConfig but for agents that size the heads themselves
+    representation_class: ClassVar[type[Representation]]
 
-    def build_sac(self, init: Iterable[nn.Module] = (),
-                  critic_trains: Iterable[nn.Parameter] = (),
-                  feature_dim: int | None = None, projections: bool = True,
-                  projection_dim: int | None = None) -> None:
-        """Heads, temperature, target critic and SAC's optimisers.
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, config: Any = None,
+                 representation: Representation | None = None):
+        config = config or self.default_config()
+        super().__init__(obs_shape, action_dim, config)
+        rep = representation or self.representation_class(self.obs_shape, config)
+        object.__setattr__(self, "representation", rep)  # its modules are adopted below
+        self.adopt()
+        self.build_heads(rep.heads())
+        rep.attach(self)
+        self.adopt()
 
-        `init`: the representation's modules, initialised (orthogonal Linear,
-        delta-orthogonal convolutions) before the heads, in this order. `critic_trains`:
-        the representation's parameters that the critic's loss trains. `feature_dim`: the
-        width of what `embed` returns (default: embedding_size), which the projections
-        map to embedding_size (or `projection_dim`, for agents whose source names that
-        width otherwise). `projections=False`: the heads read the embedding as it is (for
-        representations that end in their own normalisation)."""
+    @classmethod
+    def default_config(cls) -> Any:
+        """The config an agent built without one takes."""
+        return cls.config_class()
+
+    def adopt(self) -> None:
+        """Register the representation's modules on the agent under their own names."""
+        for name, module in self.representation.named_children():
+            if name not in self._modules:
+                self.add_module(name, module)
+
+    def build_heads(self, spec: Heads) -> None:
+        """Heads, temperature, target critic and SAC's optimisers."""
         c = self.config
-        if projections:
-            e = projection_dim or c.embedding_size
-            self.actor_projection: nn.Module = Projection(e, feature_dim)
-            self.critic_projection: nn.Module = Projection(e, feature_dim)
-        else:
-            e = feature_dim or c.embedding_size
-            self.actor_projection, self.critic_projection = nn.Identity(), nn.Identity()
+        e = spec.projection_dim or c.embedding_size
+        self.actor_projection: nn.Module = Projection(e, spec.feature_dim)
+        self.critic_projection: nn.Module = Projection(e, spec.feature_dim)
         self.actor = Actor(e, self.action_dim, c.hidden_dim, c.log_std_min, c.log_std_max)
         self.critic = Critic(e, self.action_dim, c.hidden_dim)
-        for m in (*init, self.actor_projection, self.critic_projection, self.actor,
+        for m in (*spec.init, self.actor_projection, self.critic_projection, self.actor,
                   self.critic):
             m.apply(weight_init)
         self.critic_projection_target = copy.deepcopy(self.critic_projection)
@@ -145,30 +243,12 @@ class SAC(Agent):
         adam = torch.optim.Adam
         self.critic_optimizer = fused_optimizer(
             adam, [*self.critic.parameters(), *self.critic_projection.parameters(),
-                   *critic_trains], lr=c.critic_lr, betas=(c.critic_beta1, 0.999))
+                   *spec.critic_trains], lr=c.critic_lr, betas=(c.critic_beta1, 0.999))
         self.actor_optimizer = fused_optimizer(
             adam, [*self.actor.parameters(), *self.actor_projection.parameters()],
             lr=c.actor_lr, betas=(c.actor_beta1, 0.999))
         self.alpha_optimizer = fused_optimizer(adam, [self.log_alpha], lr=c.alpha_lr,
                                                betas=(c.alpha_beta1, 0.999))
-
-    # ------------------------------------------------- the representation's hooks
-    def encode(self, batch: Any) -> Any:
-        """What the representation computes once per update; default: the batch."""
-        return batch
-
-    def embed(self, encoded: Any, role: str) -> torch.Tensor:
-        raise NotImplementedError
-
-    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError
-
-    def representation_targets(self) -> list[tuple[nn.Module, nn.Module]]:
-        return []
-
-    def update_representation(self, batch: Any, encoded: Any, step: int
-                              ) -> dict[str, torch.Tensor]:
-        return {}
 
     # ------------------------------------------------------------------- core
     def sac_optimizers(self) -> dict[str, torch.optim.Optimizer]:
@@ -176,34 +256,40 @@ class SAC(Agent):
                 "alpha": self.alpha_optimizer}
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        return self.sac_optimizers()
+        return {**self.sac_optimizers(), **self.representation.optimizers()}
 
     @property
     def alpha(self) -> torch.Tensor:
         return self.log_alpha.exp()
 
+    def encode(self, batch: Any) -> Any:
+        """The representation's once-per-update pass over `batch`."""
+        return self.representation.encode(batch)
+
     @torch.no_grad()
     def act(self, obs: np.ndarray, sample: bool) -> np.ndarray:
         single = obs.ndim == len(self.obs_shape)
         x = torch.as_tensor(obs[None] if single else obs, device=self.device)
-        mu, pi, _, _ = self.actor(self.actor_projection(self.embed_observation(x)),
-                                  sample=sample)
+        e = self.representation.observation_embedding(x)
+        mu, pi, _, _ = self.actor(self.actor_projection(e), sample=sample)
         a = (pi if sample else mu).cpu().numpy()
         return a[0] if single else a
 
     @torch.no_grad()
     def q_value(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """min(Q1, Q2) of raw observations and actions, (N,)."""
-        q1, q2 = self.critic(self.critic_projection(self.embed_observation(obs)), action)
+        e = self.representation.observation_embedding(obs)
+        q1, q2 = self.critic(self.critic_projection(e), action)
         return torch.min(q1, q2).squeeze(-1)
 
     @torch.no_grad()
     def td_target(self, batch: Any, encoded: Any) -> torch.Tensor:
         """The soft TD target: a' from the online actor on the next observation, Q' from
         the target critic on the target embedding."""
+        rep = self.representation
         _, next_pi, next_log_pi, _ = self.actor(
-            self.actor_projection(self.embed(encoded, "next")))
-        e_target = self.critic_projection_target(self.embed(encoded, "target"))
+            self.actor_projection(rep.next_embedding(encoded)))
+        e_target = self.critic_projection_target(rep.target_embedding(encoded))
         tq1, tq2 = self.critic_target(e_target, next_pi)
         return soft_td_target(batch.reward, batch.not_done, self.config.discount, tq1, tq2,
                               self.alpha.detach(), next_log_pi)
@@ -211,14 +297,12 @@ class SAC(Agent):
     def critic_loss(self, batch: Any, encoded: Any
                     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         target_q = self.td_target(batch, encoded)
-        q1, q2 = self.critic(self.critic_projection(self.embed(encoded, "critic")),
-                             batch.action)
-        loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        return loss, {"critic_loss": loss, "q1": q1.mean(), "q2": q2.mean(),
-                      "target_q": target_q.mean()}
+        return self.representation.critic_loss(
+            lambda e: self.critic(self.critic_projection(e), batch.action), encoded, target_q)
 
     def actor_loss(self, encoded: Any) -> tuple[torch.Tensor, torch.Tensor, dict]:
-        h = self.embed(encoded, "actor").detach()  # the actor trains only its own head
+        # The actor trains only its own head.
+        h = self.representation.actor_embedding(encoded).detach()
         _, pi, log_pi, log_std = self.actor(self.actor_projection(h))
         with frozen(self.critic, self.critic_projection):
             q1, q2 = self.critic(self.critic_projection(h), pi)
@@ -236,7 +320,7 @@ class SAC(Agent):
         """One update on `batch`: critic, actor and temperature, representation, targets."""
         c = self.config
         batch = batch.to(self.device)
-        encoded = self.encode(batch)
+        encoded = self.representation.encode(batch)
         metrics: dict[str, torch.Tensor] = {}
 
         critic_loss, m = self.critic_loss(batch, encoded)
@@ -255,7 +339,7 @@ class SAC(Agent):
             alpha_loss.backward()
             self.alpha_optimizer.step()
 
-        metrics.update(self.update_representation(batch, encoded, step))
+        metrics.update(self.representation.update(batch, encoded, step))
 
         if step % c.target_update_freq == 0:
             self.update_targets()
@@ -265,6 +349,37 @@ class SAC(Agent):
     def update_targets(self) -> None:
         c = self.config
         soft_update(self.critic, self.critic_target, c.critic_tau)
-        for net, target in (*self.representation_targets(),
+        for net, target in (*self.representation.targets(),
                             (self.critic_projection, self.critic_projection_target)):
             soft_update(net, target, c.encoder_tau)
+
+
+class ShowsFrameLatents:
+    """An agent whose representation has per-frame latents for `alda analyze`."""
+
+    representation: Any
+
+    def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
+        """uint8 stacks (B, 3k, H, W) -> the representation's latents per frame, (B, k, L),
+        oldest frame first (one that encodes the whole stack: (B, 1, L))."""
+        return self.representation.frame_latents(obs)
+
+
+class ShowsLatentModel:
+    """An agent whose representation has a latent model between encoder and decoder."""
+
+    representation: Any
+
+    def latent_model(self) -> nn.Module:
+        """The module that maps frame latents to what the heads read, per latent vector."""
+        return self.representation.latent
+
+
+class ShowsDecoder:
+    """An agent whose representation decodes latents back to frames."""
+
+    representation: Any
+
+    def decode_latents(self, z: torch.Tensor) -> torch.Tensor:
+        """(N, L) latents (after the latent model) -> the newest frame, uint8 (N, 3, H, W)."""
+        return self.representation.decode_latents(z)

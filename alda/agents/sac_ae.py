@@ -18,14 +18,21 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from alda.agents.base import fused_optimizer
-from alda.agents.sac import SAC, SACCoreConfig
+from alda.agents.sac import (
+    SAC,
+    Heads,
+    Representation,
+    SACCoreConfig,
+    ShowsDecoder,
+    ShowsFrameLatents,
+)
 from alda.config import option
 from alda.replay import Batch
 
@@ -103,41 +110,43 @@ class SACAEConfig(SACCoreConfig):
                              "decoder_update_freq must be >= 1")
 
 
-class SACAE(SAC):
-    name = "sac_ae"
-    config_class = SACAEConfig
-    config: SACAEConfig
-    conv_stacks = ("encoder", "decoder")
-    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16")
+class SACAERepresentation(Representation):
+    """The shared convolutions (trained by the critic) and the decoder of the critic's
+    readout; the heads' readouts are the core's projections."""
 
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
-                 config: SACAEConfig | None = None):
-        config = config or SACAEConfig()
-        super().__init__(obs_shape, action_dim, config)
+    config: SACAEConfig
+
+    def __init__(self, obs_shape: tuple[int, ...], config: SACAEConfig):
+        super().__init__(obs_shape, config)
         c = config
         channels, size = obs_shape[0], obs_shape[-1]
         self.encoder = PixelEncoder(channels, size, c.num_filters, c.num_layers)
         self.decoder = PixelDecoder(channels, self.encoder.side, c.feature_dim, c.num_filters,
                                     c.num_layers)
+
+    def heads(self) -> Heads:
         # The convolutions are shared, the readouts are per head (critic_projection,
         # actor_projection: Linear + LayerNorm + tanh to feature_dim); the critic's loss
         # trains the convolutions and the core gives the actor's readout to its optimiser.
-        self.build_sac(init=(self.encoder, self.decoder),
-                       critic_trains=self.encoder.parameters(), feature_dim=self.encoder.out_dim,
-                       projection_dim=c.feature_dim)
+        return Heads(init=(self.encoder, self.decoder),
+                     critic_trains=tuple(self.encoder.parameters()),
+                     feature_dim=self.encoder.out_dim, projection_dim=self.config.feature_dim)
+
+    def attach(self, agent: Any) -> None:
+        super().attach(agent)
+        c = self.config
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
         # The autoencoder trains the convolutions and the critic's readout (the release's
         # critic.encoder), the decoder on its own.
         self.encoder_optimizer = fused_optimizer(
             torch.optim.Adam, [*self.encoder.parameters(),
-                               *self.critic_projection.parameters()], lr=c.encoder_lr)
+                               *agent.critic_projection.parameters()], lr=c.encoder_lr)
         self.decoder_optimizer = fused_optimizer(torch.optim.AdamW, self.decoder.parameters(),
                                                  lr=c.decoder_lr,
                                                  weight_decay=c.decoder_weight_decay)
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        return {**self.sac_optimizers(), "encoder": self.encoder_optimizer,
-                "decoder": self.decoder_optimizer}
+        return {"encoder": self.encoder_optimizer, "decoder": self.decoder_optimizer}
 
     def conv_features(self, obs: torch.Tensor, target: bool = False,
                       compiled: bool = True) -> torch.Tensor:
@@ -149,10 +158,11 @@ class SACAE(SAC):
     def feature(self, obs: torch.Tensor, target: bool = False,
                 compiled: bool = True) -> torch.Tensor:
         """The critic's 50-wide feature: what the decoder reconstructs from."""
-        readout = self.critic_projection_target if target else self.critic_projection
+        agent = self.agent
+        readout = agent.critic_projection_target if target else agent.critic_projection
         return readout(self.conv_features(obs, target, compiled))
 
-    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+    def observation_embedding(self, obs: torch.Tensor) -> torch.Tensor:
         return self.conv_features(obs, compiled=False)
 
     def encode_stack(self, obs: torch.Tensor, target: bool = False,
@@ -170,16 +180,18 @@ class SACAE(SAC):
         x = self.decoder(z.float())[:, -3:] + 0.5
         return (x.clamp(0, 1) * 255).round().byte()
 
-    def embed(self, batch: Batch, role: str) -> torch.Tensor:
-        """The shared convolutional features; the core applies each head's readout."""
-        if role == "target":
-            return self.conv_features(batch.next_obs, target=True)
-        if role == "actor":  # the core detaches it: the actor trains its readout only
-            with torch.no_grad():
-                return self.conv_features(batch.obs)
-        return self.conv_features(batch.next_obs if role == "next" else batch.obs)
+    # The shared convolutional features; the core applies each head's readout (and
+    # detaches the actor's: the actor trains its readout only).
+    def critic_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.conv_features(batch.obs)
 
-    def representation_targets(self) -> list[tuple[nn.Module, nn.Module]]:
+    def next_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.conv_features(batch.next_obs)
+
+    def target_embedding(self, batch: Batch) -> torch.Tensor:
+        return self.conv_features(batch.next_obs, target=True)
+
+    def targets(self) -> list[tuple[nn.Module, nn.Module]]:
         return [(self.encoder, self.encoder_target)]
 
     def reconstruction_loss(self, batch: Batch) -> tuple[torch.Tensor, dict]:
@@ -190,8 +202,7 @@ class SACAE(SAC):
         loss = mse + self.config.latent_l2_weight * latent_l2
         return loss, {"ae_loss": loss, "reconstruction_mse": mse, "latent_l2": latent_l2}
 
-    def update_representation(self, batch: Batch, encoded: Batch, step: int
-                              ) -> dict[str, torch.Tensor]:
+    def update(self, batch: Batch, encoded: Batch, step: int) -> dict[str, torch.Tensor]:
         if step % self.config.decoder_update_freq:
             return {}
         loss, metrics = self.reconstruction_loss(batch)
@@ -201,3 +212,12 @@ class SACAE(SAC):
         self.encoder_optimizer.step()
         self.decoder_optimizer.step()
         return metrics
+
+
+class SACAE(ShowsFrameLatents, ShowsDecoder, SAC):
+    name = "sac_ae"
+    config_class = SACAEConfig
+    config: SACAEConfig
+    representation_class = SACAERepresentation
+    conv_stacks = ("encoder", "decoder")
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16")

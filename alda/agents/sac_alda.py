@@ -20,12 +20,14 @@ says why and where the release's order is kept).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch.nn import functional as F
 
 from alda.agents.autoencoder_sac import (
     CONV_LAYER_NAMES,
+    AutoencoderRepresentation,
     AutoencoderSAC,
     AutoencoderSACConfig,
     Latents,
@@ -54,15 +56,13 @@ class ALDAConfig(AutoencoderSACConfig):
             raise ValueError(f"impossible value for agent.{bad[0]}: {getattr(self, bad[0])}")
 
 
-class SACALDA(AutoencoderSAC):
-    name = "alda"
-    config_class = ALDAConfig
-    config: ALDAConfig
-    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16")
+class ALDARepresentation(AutoencoderRepresentation):
+    """The autoencoder with ALDA's association and loss."""
 
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
-                 config: ALDAConfig | None = None):
-        super().__init__(obs_shape, action_dim, config)
+    config: ALDAConfig
+
+    def attach(self, agent: Any) -> None:
+        super().attach(agent)
         self.latent_optimizer = fused_optimizer(torch.optim.Adam, self.latent.parameters(),
                                                 lr=self.config.latent_lr)
 
@@ -97,4 +97,37 @@ class SACALDA(AutoencoderSAC):
         return loss, metrics
 
 
-__all__ = ["CONV_LAYER_NAMES", "ALDAConfig", "Latents", "SACALDA", "psnr"]
+class SACALDA(AutoencoderSAC):
+    name = "alda"
+    config_class = ALDAConfig
+    config: ALDAConfig
+    representation_class = ALDARepresentation
+
+
+class SeparatePassesRepresentation(ALDARepresentation):
+    """SAC+ALDA computed as the authors' release does, each use encoding its whole stack
+    again (obs and next obs for the critic, the newest frame for the ALDA loss, obs once
+    more for the actor) where `ALDARepresentation` encodes the batch's unique frames
+    once. The same numbers (tests/test_agent.py), more work: `alda bench`'s reference."""
+
+    def encode(self, batch: Batch) -> Latents:
+        with torch.no_grad():
+            z_obs = self.encode_stack(batch.obs)
+            z_next = self.encode_stack(batch.next_obs)
+        return Latents(batch, z_obs, z_next, self.fast.encode(self.encoder, batch.obs[:, -3:]))
+
+    def actor_embedding(self, encoded: Latents) -> torch.Tensor:
+        # The release encodes the stack again for the actor.
+        with torch.no_grad():
+            return self.embed_latents(self.encode_stack(encoded.batch.obs))
+
+
+class SeparatePassesALDA(SACALDA):
+    """SAC+ALDA over the separate-passes representation (not registered)."""
+
+    representation_class = SeparatePassesRepresentation
+
+
+__all__ = ["CONV_LAYER_NAMES", "ALDAConfig", "ALDARepresentation", "Latents", "SACALDA",
+           "SeparatePassesALDA",
+           "SeparatePassesRepresentation", "psnr"]

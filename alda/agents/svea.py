@@ -22,6 +22,7 @@ of the overlay (the critic's loss is then (alpha + beta) times the clean view's)
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -29,7 +30,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from alda.agents.sac import SAC, SACConfig
+from alda.agents.sac import SAC, Heads, Representation, SACConfig, ShowsFrameLatents
 from alda.augmentations import Overlay, random_conv, random_shift
 from alda.config import option
 from alda.replay import Batch
@@ -87,32 +88,25 @@ class Views:
     augmented: torch.Tensor | None  # None: augmentation none
 
 
-class SVEA(SAC):
-    name = "svea"
-    config_class = SVEAConfig
+class SVEARepresentation(Representation):
+    """The shared CNN (trained by the critic), the shifted views and the augmented one."""
+
     config: SVEAConfig
-    conv_stacks = ("cnn",)
-    # 32px frames fit 4 of its conv layers; conv needs no image folder.
-    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16",
-                     "agent.num_shared_layers=4", "agent.augmentation=conv")
 
-    @classmethod
-    def report_label(cls, agent_config: dict[str, Any]) -> str:
-        """"svea (conv)", "svea (overlay)", "svea (none)": the paper's SVEA row is the
-        Places365 overlay, so a run of another augmentation is named as what it is."""
-        return f"{cls.name} ({agent_config.get('augmentation', SVEAConfig.augmentation)})"
+    def __init__(self, obs_shape: tuple[int, ...], config: SVEAConfig):
+        super().__init__(obs_shape, config)
+        self.cnn = SharedCNN(obs_shape[0], obs_shape[-1], config.num_shared_layers,
+                             config.num_filters)
 
-    def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
-                 config: SVEAConfig | None = None):
-        # Built without a config: the augmentation that needs no data.
-        config = config or SVEAConfig(augmentation="conv")
-        super().__init__(obs_shape, action_dim, config)
-        c = config
-        self.cnn = SharedCNN(obs_shape[0], obs_shape[-1], c.num_shared_layers, c.num_filters)
-        self.build_sac(init=(self.cnn,), critic_trains=self.cnn.parameters(),
-                       feature_dim=self.cnn.out_dim)
+    def heads(self) -> Heads:
+        return Heads(init=(self.cnn,), critic_trains=tuple(self.cnn.parameters()),
+                     feature_dim=self.cnn.out_dim)
+
+    def attach(self, agent: Any) -> None:
+        super().attach(agent)
+        c = self.config
         self.cnn_target = copy.deepcopy(self.cnn).requires_grad_(False)
-        self.overlay = (Overlay(c.overlay_images, obs_shape[-1])
+        self.overlay = (Overlay(c.overlay_images, self.obs_shape[-1])
                         if c.augmentation == "overlay" else None)
 
     def augment(self, obs: torch.Tensor) -> torch.Tensor | None:
@@ -131,7 +125,7 @@ class SVEA(SAC):
         """The shared CNN's features of stacks (uint8, or the float views of an update)."""
         return self.fast.run(self.cnn_target if target else self.cnn, obs, compiled)
 
-    def embed_observation(self, obs: torch.Tensor) -> torch.Tensor:
+    def observation_embedding(self, obs: torch.Tensor) -> torch.Tensor:
         return self.features(obs, compiled=False)
 
     def encode_stack(self, obs: torch.Tensor, target: bool = False,
@@ -139,37 +133,60 @@ class SVEA(SAC):
         """uint8 stacks (B, 3k, H, W) -> the stack's latent, (B, 1, feature_dim): the
         critic's projection of the shared CNN's features, the compact code of SVEA's
         encoder (Hansen et al. 2021), which `alda analyze` scores against the state."""
-        projection = self.critic_projection_target if target else self.critic_projection
+        agent = self.agent
+        projection = agent.critic_projection_target if target else agent.critic_projection
         return projection(self.features(obs, target, compiled))[:, None]
 
     def frame_latents(self, obs: torch.Tensor) -> torch.Tensor:
         return self.encode_stack(obs, compiled=False)
 
-    def embed(self, views: Views, role: str) -> torch.Tensor:
-        if role == "target":
-            return self.features(views.next_obs, target=True)
-        if role == "actor":  # the core detaches it
-            with torch.no_grad():
-                return self.features(views.obs)
-        return self.features(views.next_obs if role == "next" else views.obs)
+    def critic_embedding(self, views: Views) -> torch.Tensor:
+        return self.features(views.obs)
 
-    def representation_targets(self) -> list[tuple[nn.Module, nn.Module]]:
+    def next_embedding(self, views: Views) -> torch.Tensor:
+        return self.features(views.next_obs)
+
+    def target_embedding(self, views: Views) -> torch.Tensor:
+        return self.features(views.next_obs, target=True)
+
+    def targets(self) -> list[tuple[nn.Module, nn.Module]]:
         return [(self.cnn, self.cnn_target)]
 
-    def critic_loss(self, batch: Batch, views: Views
+    def critic_loss(self, q: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]],
+                    views: Views, target_q: torch.Tensor
                     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """alpha * clean-view loss + beta * augmented-view loss, one clean TD target."""
         c = self.config
-        target_q = self.td_target(batch, views)
-        q1, q2 = self.critic(self.critic_projection(self.embed(views, "critic")), batch.action)
+        q1, q2 = q(self.critic_embedding(views))
         clean = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
         stats = {"q1": q1.mean(), "q2": q2.mean(), "target_q": target_q.mean()}
         if views.augmented is None:  # no augmented view: it is the clean one
             loss = (c.svea_alpha + c.svea_beta) * clean
             return loss, {"critic_loss": loss, "critic_loss_clean": clean, **stats}
-        a1, a2 = self.critic(self.critic_projection(self.features(views.augmented)),
-                             batch.action)
+        a1, a2 = q(self.features(views.augmented))
         augmented = F.mse_loss(a1, target_q) + F.mse_loss(a2, target_q)
         loss = c.svea_alpha * clean + c.svea_beta * augmented
         return loss, {"critic_loss": loss, "critic_loss_clean": clean,
                       "critic_loss_augmented": augmented, **stats}
+
+
+class SVEA(ShowsFrameLatents, SAC):
+    name = "svea"
+    config_class = SVEAConfig
+    config: SVEAConfig
+    representation_class = SVEARepresentation
+    conv_stacks = ("cnn",)
+    # 32px frames fit 4 of its conv layers; conv needs no image folder.
+    tiny_settings = ("env.image_size=32", "agent.hidden_dim=16", "agent.embedding_size=16",
+                     "agent.num_shared_layers=4", "agent.augmentation=conv")
+
+    @classmethod
+    def report_label(cls, agent_config: dict[str, Any]) -> str:
+        """"svea (conv)", "svea (overlay)", "svea (none)": the paper's SVEA row is the
+        Places365 overlay, so a run of another augmentation is named as what it is."""
+        return f"{cls.name} ({agent_config.get('augmentation', SVEAConfig.augmentation)})"
+
+    @classmethod
+    def default_config(cls) -> SVEAConfig:
+        """Built without a config: the augmentation that needs no data."""
+        return SVEAConfig(augmentation="conv")

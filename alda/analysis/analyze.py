@@ -9,10 +9,13 @@ over a sweep of actions.
 
 Works on any registered agent with an encoder: each part runs where the agent has what it
 reads, and is skipped with a line saying so otherwise.
-- latents: `encode_stack(obs) -> (N, k, L)` continuous latents of the frame stack;
-- association: `latent`, an `AssociativeLatent` (codebook usage, traversals, association);
-- decoder: `decoder(z) -> logits` (reconstructions, traversals);
-- critic: the SAC core's `embed_observation`, `critic_projection` and `critic`.
+- latents: `frame_latents(obs) -> (N, k, L)` continuous latents of the frame stack
+  (`alda.agents.base.FrameLatents`);
+- association: `latent_model()`, an `AssociativeLatent` (codebook usage, traversals,
+  association; `LatentModel`);
+- decoder: `decode_latents(z)` (reconstructions, traversals; `DecodesLatents`);
+- critic: the SAC core's representation (`observation_embedding`), `critic_projection`
+  and `critic`.
 """
 
 from __future__ import annotations
@@ -25,23 +28,30 @@ from typing import Any
 import numpy as np
 import torch
 
-from alda.agents.base import Agent
+from alda.agents.base import (
+    Agent,
+    DecodesLatents,
+    FrameLatents,
+    LatentModel,
+    lacks,
+    reset_episode,
+)
 from alda.analysis.disentanglement import METRICS
 from alda.errors import AldaError
 from alda.latent import AssociativeLatent
 
 
 def has_latents(agent: Agent) -> bool:
-    return agent.provides("frame_latents")
+    return isinstance(agent, FrameLatents)
 
 
 def has_association(agent: Agent) -> bool:
-    return agent.provides("latent_model") and isinstance(agent.latent_model(),
+    return isinstance(agent, LatentModel) and isinstance(agent.latent_model(),
                                                          AssociativeLatent)
 
 
 def has_decoder(agent: Agent) -> bool:
-    return agent.provides("decode_latents")
+    return isinstance(agent, DecodesLatents)
 
 
 def has_critic(agent: Agent) -> bool:
@@ -55,11 +65,10 @@ def _require_latents(agent: Agent) -> None:
     if not has_latents(agent):
         from alda.agents import AGENTS
 
-        with_latents = sorted(n for n, c in AGENTS.items()
-                              if c.frame_latents is not Agent.frame_latents)
+        with_latents = sorted(n for n, c in AGENTS.items() if issubclass(c, FrameLatents))
         raise AldaError(f"alda analyze reads an agent's latents, and "
-                        f"{agent.missing('frame_latents')} (Agent.frame_latents); agents with "
-                        f"one: {', '.join(with_latents)}")
+                        f"{lacks(agent, FrameLatents)} (alda.agents.base.FrameLatents); "
+                        f"agents with one: {', '.join(with_latents)}")
 
 
 @torch.no_grad()
@@ -74,7 +83,7 @@ def latents_of(agent: Agent, stacks: np.ndarray) -> dict[str, np.ndarray]:
     z_stack = torch.cat([agent.frame_latents(chunk) for chunk in s.split(128)])
     z = z_stack[:, -1]
     out = {"z": z.cpu().numpy(), "z_stack": z_stack.flatten(1).cpu().numpy()}
-    if agent.provides("latent_model"):
+    if isinstance(agent, LatentModel):
         model = agent.latent_model()
         out["z_d"] = model(z).cpu().numpy()
         out["z_d_stack"] = model(z_stack).flatten(1).cpu().numpy()
@@ -99,7 +108,7 @@ def collect(agent: Agent, env: Any, frames: int, seed: int = 0) -> dict[str, Any
     (named sources, `state_variables`) and its physics state (to replay the same
     trajectory under other visuals, `replay`)."""
     obs, info = env.reset(seed=seed)
-    agent.reset()
+    reset_episode(agent)
     stacks, states, physics, actions, rewards, episodes, ends, tails = ([] for _ in range(8))
     episode = 0
     names: list[str] = []
@@ -117,7 +126,7 @@ def collect(agent: Agent, env: Any, frames: int, seed: int = 0) -> dict[str, Any
         if term or trunc:
             tails.append(obs)  # the state after a time-limit end: its value bootstraps
             obs, info = env.reset()
-            agent.reset()
+            reset_episode(agent)
             episode += 1
     if not (term or trunc):
         tails.append(obs)  # the data ends mid-episode
@@ -271,7 +280,7 @@ def discounted_returns(rewards: np.ndarray, episodes: np.ndarray, ends: np.ndarr
 def embeddings(agent: Agent, stacks: np.ndarray) -> torch.Tensor:
     """The critic head's input for uint8 stacks, (N, E), encoded once."""
     x = torch.as_tensor(stacks, device=agent.device)
-    return torch.cat([agent.critic_projection(agent.embed_observation(chunk))
+    return torch.cat([agent.critic_projection(agent.representation.observation_embedding(chunk))
                       for chunk in x.split(128)])
 
 
@@ -360,7 +369,7 @@ def analyze(agent: Agent, env: Any, out: str | Path, frames: int = 500, seed: in
     if has_decoder(agent):
         files += _reconstructions(agent, data, read, f"{suite}, {at}", out, summary)
     else:
-        skip("reconstructions", agent.missing("decode_latents"))
+        skip("reconstructions", lacks(agent, DecodesLatents))
     if has_association(agent):
         files += _association_parts(agent, data, views, suite, at, out, summary)
     else:

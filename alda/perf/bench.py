@@ -19,32 +19,13 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from alda.agents import agent_class, make, worker_imports
-from alda.agents.sac_alda import SACALDA, Latents
+from alda.agents.sac_alda import SeparatePassesALDA
 from alda.config import SpeedConfig, build_dataclass
 from alda.networks import conv_layers, run_in_channels_last
 from alda.perf.runtime import cpu_model
-from alda.replay import Batch, ReplayBuffer
+from alda.replay import ReplayBuffer
 
 OBS = (9, 64, 64)
-
-
-class SeparatePassesALDA(SACALDA):
-    """The benchmark's reference: SAC+ALDA computed as the authors' release does, each use
-    encoding its whole stack again (obs and next obs for the critic, the newest frame for
-    the ALDA loss, obs once more for the actor) where `SACALDA` encodes the batch's
-    unique frames once. The same numbers (tests/test_bench.py), more work."""
-
-    def encode(self, batch: Batch) -> Latents:
-        with torch.no_grad():
-            z_obs = self.encode_stack(batch.obs)
-            z_next = self.encode_stack(batch.next_obs)
-        return Latents(batch, z_obs, z_next, self.fast.encode(self.encoder, batch.obs[:, -3:]))
-
-    def embed(self, encoded: Latents, role: str) -> torch.Tensor:
-        if role == "actor":  # the release encodes the stack again for the actor
-            with torch.no_grad():
-                return self.embed_latents(self.encode_stack(encoded.batch.obs))
-        return super().embed(encoded, role)
 
 
 def build_variant(agent_name: str, variant: dict[str, Any], action_dim: int) -> Any:

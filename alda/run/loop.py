@@ -35,7 +35,15 @@ import numpy as np
 import torch
 
 from alda.agents import agent_class, agent_origin, config_classes, make
-from alda.agents.base import Agent
+from alda.agents.base import (
+    Agent,
+    episode_state,
+    load_episode_state,
+    pretrain_checkpoint_every,
+    pretrain_length,
+    pretrain_update,
+    reset_episode,
+)
 from alda.config import Config, replay_capacity
 from alda.config import make_config as _make_config
 from alda.envs import SUITES
@@ -231,7 +239,7 @@ class Episode:
         if self.actions:  # mid-episode: what the resume replays and checks
             state["episode_obs"] = torch.from_numpy(np.ascontiguousarray(self.obs))
             state["simulator_state"] = torch.from_numpy(self.env.simulator_state())
-            state["agent_episode"] = self.agent.episode_state()
+            state["agent_episode"] = episode_state(self.agent)
         return state
 
     def load_state_dict(self, saved: dict[str, Any]) -> None:
@@ -248,7 +256,7 @@ class Episode:
         if self._resumed is not None:
             return self._replay(seed)
         obs, _ = self.env.reset(seed=seed)
-        self.agent.reset()
+        reset_episode(self.agent)
         stored, self.reset_frame_stored = self.reset_frame_stored, False  # asked once
         if not stored:
             self.replay.add_first(obs)
@@ -259,8 +267,8 @@ class Episode:
         saved, self._resumed = self._resumed, None
         obs = saved["episode_obs"].numpy()
         self.env.restore_episode(seed, np.asarray(self.actions, np.float64), obs)
-        self.agent.reset()
-        self.agent.load_episode_state(saved.get("agent_episode", {}))  # a filter's belief
+        reset_episode(self.agent)
+        load_episode_state(self.agent, saved.get("agent_episode", {}))  # a filter's belief
         expected = saved["simulator_state"].numpy()
         if not np.array_equal(self.env.simulator_state(), expected):
             print("alda: warning: replaying the episode did not reproduce the simulator "
@@ -421,8 +429,9 @@ class Trainer:
         self.agent.check_episode_length(self.env.max_agent_steps)
         self.agent.to(self.device)
         self.precision, why = run_precision(cfg, self.agent, self.device)
-        pretrain = self.agent.pretrain_length(
-            t.seed_updates if t.seed_updates is not None else t.seed_steps, t.seed_steps)
+        pretrain = pretrain_length(
+            self.agent, t.seed_updates if t.seed_updates is not None else t.seed_steps,
+            t.seed_steps)
         if resume:
             check_precision(self.run_dir, self.precision, why)
         if not self.quiet:
@@ -603,12 +612,12 @@ class Trainer:
         """The agent's pre-training phase, at the step the seed phase ends, before that
         step's environment step. Logged on its own, stoppable after any update (the
         checkpoint records how far it got). Returns False when stopped."""
-        s, total = self.state, self.agent.pretrain_length(self.schedule.seed_updates,
-                                                          self.schedule.seed_steps)
+        s, total = self.state, pretrain_length(self.agent, self.schedule.seed_updates,
+                                               self.schedule.seed_steps)
         s.pending_action = [float(a) for a in action]
         t0, first, recent = time.time(), s.pretrain_done, s.pretrain_window
         while s.pretrain_done < total:
-            metrics = self.agent.pretrain_update(self.replay, s.step, s.pretrain_done)
+            metrics = pretrain_update(self.agent, self.replay, s.step, s.pretrain_done)
             s.updates += 1
             s.pretrain_done += 1
             check_metrics(metrics, s.step, s.updates, self.checkpoints.dir, self.run_dir)
@@ -620,7 +629,7 @@ class Trainer:
                 recent.clear()
             if self.checkpoints.stop_requested and s.pretrain_done < total:
                 return False
-            every = self.agent.pretrain_checkpoint_every()
+            every = pretrain_checkpoint_every(self.agent)
             if every and s.pretrain_done % every == 0 and s.pretrain_done < total:
                 self._save_in_phase()
         s.pending_action = None
@@ -638,11 +647,11 @@ class Trainer:
             video_dir = self.run_dir / "videos" if t.eval_video else None
             # An evaluation inside a training episode resets the agent for its own
             # episodes; the training episode then goes on with its own belief.
-            kept = self.agent.episode_state()
+            kept = episode_state(self.agent)
             results = self.evaluator.evaluate(self.agent, t.eval_episodes, video_dir,
                                               tag=f"step{self.state.step:09d}_",
                                               suites=suites)
-            self.agent.load_episode_state(kept)
+            load_episode_state(self.agent, kept)
         self.log.eval_rows(self.state, results, "random" if random_policy else "agent",
                            self.elapsed())
         return results

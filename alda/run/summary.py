@@ -21,11 +21,12 @@ def analyze_last_step(agent: Agent, env: Any, evaluator: Evaluator, cfg: Config,
                       run_dir: Path, step: int, quiet: bool) -> list[str]:
     """What `alda analyze` writes, for the agent as the run ends, into analysis/:
     on the training suite, with the evaluation suites as the shifted views."""
+    from alda.agents.base import FrameLatents, lacks
     from alda.analysis.analyze import analyze, has_latents
 
     if not has_latents(agent):
         if not quiet:
-            print(f"analysis skipped: {agent.missing('frame_latents')}")
+            print(f"analysis skipped: {lacks(agent, FrameLatents)}")
         return []
     train_suite = cfg.env.train_suite
     shifted = {s: evaluator.env(s) for s in cfg.train.eval_suites if s != train_suite}
