@@ -128,7 +128,8 @@ class TrainConfig:
     seed_steps: int = option(1000, "random-action steps before learning")
     seed_updates: int | None = option(None, "updates of the burst when seeding ends "
                                       "(null: seed_steps)")
-    batch_size: int = option(128, "transitions per update")
+    batch_size: int = option(128, "transitions per update of an agent that samples "
+                             "transitions (RePo samples agent.batch_size sequences)")
     buffer_capacity: int = option(1_000_000, "replay buffer capacity in transitions")
     eval_every: int = option(10_000, "agent steps between evaluations")
     eval_episodes: int = option(10, "episodes per suite per evaluation (0: no evaluation)")

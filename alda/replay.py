@@ -84,7 +84,7 @@ class ReplayBuffer:
     frame_dtype: type = np.uint8  # what one stored step is (a state replay's: float32)
 
     def __init__(self, capacity: int, frame_shape: tuple[int, ...], action_dim: int,
-                 frame_stack: int = 3, seed: int = 0, batch_size: int = 128):
+                 frame_stack: int = 3, seed: int = 0):
         if capacity < frame_stack + 1:
             raise ValueError(f"capacity must be at least frame_stack + 1, got {capacity}")
         self.capacity = int(capacity)
@@ -101,7 +101,6 @@ class ReplayBuffer:
         self.has_next = np.zeros((capacity,), dtype=np.bool_)
         self.total = 0  # frames ever written; slot = position % capacity
         self.rng = np.random.default_rng(seed)
-        self.batch_size = int(batch_size)  # what `sample()` draws when not told (the run's)
 
     # ------------------------------------------------------------------ writing
     def _write_frame(self, frame: np.ndarray, step: int) -> None:
@@ -167,9 +166,9 @@ class ReplayBuffer:
         """Whether the newest stored frame is an episode's reset frame."""
         return self.total > 0 and int(self.episode_step[(self.total - 1) % self.capacity]) == 0
 
-    def sample(self, batch_size: int | None = None) -> Batch:
-        """A batch of transitions drawn uniformly (`batch_size` or the buffer's own)."""
-        pos = self.sample_positions(batch_size or self.batch_size)
+    def sample(self, batch_size: int) -> Batch:
+        """`batch_size` transitions drawn uniformly (the agent says how many)."""
+        pos = self.sample_positions(batch_size)
         slot = pos % self.capacity
         return Batch(
             obs=torch.from_numpy(self.stacks(pos)),
@@ -281,10 +280,8 @@ class StateReplay(ReplayBuffer):
 
     frame_dtype = np.float32
 
-    def __init__(self, capacity: int, state_dim: int, action_dim: int, seed: int = 0,
-                 batch_size: int = 128):
-        super().__init__(capacity, (int(state_dim),), action_dim, frame_stack=1, seed=seed,
-                         batch_size=batch_size)
+    def __init__(self, capacity: int, state_dim: int, action_dim: int, seed: int = 0):
+        super().__init__(capacity, (int(state_dim),), action_dim, frame_stack=1, seed=seed)
 
     def newest_frame(self, obs: np.ndarray) -> np.ndarray:
         return obs
@@ -293,9 +290,9 @@ class StateReplay(ReplayBuffer):
         """(N, D) states at positions `pos`."""
         return self.frames[pos % self.capacity]
 
-    def sample(self, batch_size: int | None = None) -> StateBatch:  # type: ignore[override]
-        """A batch of transitions drawn uniformly, as the pixel replay draws them."""
-        pos = self.sample_positions(batch_size or self.batch_size)
+    def sample(self, batch_size: int) -> StateBatch:  # type: ignore[override]
+        """`batch_size` transitions drawn uniformly, as the pixel replay draws them."""
+        pos = self.sample_positions(batch_size)
         slot = pos % self.capacity
         return StateBatch(
             obs=torch.from_numpy(self.frames[slot]),

@@ -512,3 +512,37 @@ def test_speed_settings_an_agent_cannot_apply_are_one_clear_error():
         with pytest.raises(AldaError, match="stackless runs no conv stack through the fast "
                                             "path"):
             agent.use_speed(SpeedConfig(**bad))
+
+
+
+class CountingReplay:
+    """A run's replay that records how many transitions each draw asks for."""
+
+    def __init__(self, replay):
+        self.replay, self.asked = replay, []
+
+    def sample(self, batch_size: int) -> Batch:
+        self.asked.append(batch_size)
+        return self.replay.sample(batch_size)
+
+
+@pytest.mark.parametrize("name", [n for n in BUILT_IN if AGENTS[n].samples == "transitions"])
+def test_an_agent_of_transitions_draws_the_run_batch_at_every_update(tmp_path, name):
+    # The run's train.batch_size reaches the agent (the replay holds no batch size), and
+    # the agent asks the replay for exactly that many at every update.
+    t = Trainer(make_config("cpu", tiny_run(name, "train.batch_size=6", "train.steps=21")),
+                tmp_path / "run", quiet=True)
+    t.run()
+    replay = CountingReplay(t.replay)
+    t.agent.update(replay, 22)
+    assert t.agent.batch_size == 6 and replay.asked == [6]
+
+
+def test_an_agent_of_sequences_keeps_its_own_batch_and_refuses_one_of_transitions(
+        tmp_path, capsys):
+    with pytest.raises(AldaError, match="repo samples sequences, its own batch"):
+        make("repo", OBS, 2, batch_size=64)
+    cfg = make_config("cpu", tiny_run("repo", "train.batch_size=7"))
+    agent = Trainer(cfg, tmp_path / "run", quiet=True).agent
+    assert not hasattr(agent, "batch_size") and agent.config.batch_size == 2
+    assert "train.batch_size (7) does not apply to repo" in capsys.readouterr().err

@@ -47,7 +47,7 @@ def test_beta_weights_the_kl_and_its_gradient():
 
 def _replay() -> ReplayBuffer:
     rng = np.random.default_rng(0)
-    buf = ReplayBuffer(200, (3, 32, 32), 1, 3, seed=0, batch_size=8)
+    buf = ReplayBuffer(200, (3, 32, 32), 1, 3, seed=0)
     buf.add_first(rng.integers(0, 256, OBS, dtype=np.uint8))
     for _ in range(50):
         buf.add(rng.uniform(-1, 1, 1), 1.0, rng.integers(0, 256, OBS, dtype=np.uint8), False)
@@ -57,7 +57,8 @@ def _replay() -> ReplayBuffer:
 def test_stage_one_trains_the_vae_and_stage_two_never_touches_it():
     torch.manual_seed(0)
     agent = make("darla", OBS, 1, DARLAConfig(hidden_dim=32, embedding_size=32, latent_dim=4,
-                                              vae_hidden=32, vae_batch_size=8))
+                                              vae_hidden=32, vae_batch_size=8),
+                 batch_size=8)
     replay = _replay()
     before = {k: v.clone() for k, v in agent.vae.state_dict().items()}
     metrics = agent.pretrain_update(replay, 0, 0)

@@ -35,7 +35,7 @@ def same_buffer(a: ReplayBuffer, b: ReplayBuffer) -> None:
 
 def test_each_sync_writes_only_what_is_new_and_load_rebuilds_the_buffer(tmp_path):
     rng = np.random.default_rng(0)
-    buf = ReplayBuffer(1000, FRAME, 2, seed=3, batch_size=16)
+    buf = ReplayBuffer(1000, FRAME, 2, seed=3)
     store = ReplayStore(tmp_path)
     written = []
     previous = None
@@ -55,7 +55,7 @@ def test_each_sync_writes_only_what_is_new_and_load_rebuilds_the_buffer(tmp_path
     ends = [c["end"] for c in manifest["chunks"]]
     assert starts[1:] == [e - 1 for e in ends[:-1]] and ends[-1] == buf.total
 
-    other = ReplayBuffer(1000, FRAME, 2, seed=99, batch_size=16)
+    other = ReplayBuffer(1000, FRAME, 2, seed=99)
     ReplayStore(tmp_path).load(manifest, other)
     same_buffer(buf, other)
 
@@ -71,7 +71,7 @@ def test_a_sync_with_nothing_new_writes_nothing(tmp_path):
 
 def test_wrap_around_drops_dead_chunks_and_still_rebuilds_exactly(tmp_path):
     rng = np.random.default_rng(2)
-    buf = ReplayBuffer(60, FRAME, 2, seed=5, batch_size=16)
+    buf = ReplayBuffer(60, FRAME, 2, seed=5)
     store = ReplayStore(tmp_path)
     manifests = []
     for _ in range(8):  # 8 x 25 positions through a 60-slot buffer
@@ -85,7 +85,7 @@ def test_wrap_around_drops_dead_chunks_and_still_rebuilds_exactly(tmp_path):
     store.collect_garbage([last])
     on_disk = sorted(p.name for p in tmp_path.iterdir())
     assert on_disk == sorted(c["file"] for c in last["chunks"])
-    other = ReplayBuffer(60, FRAME, 2, seed=0, batch_size=16)
+    other = ReplayBuffer(60, FRAME, 2, seed=0)
     ReplayStore(tmp_path).load(last, other)
     same_buffer(buf, other)
 

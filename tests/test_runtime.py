@@ -83,13 +83,13 @@ torch.backends.mkldnn.deterministic = True
 from alda.agents import make
 from alda.replay import ReplayBuffer
 rng = np.random.default_rng(0)
-buf = ReplayBuffer(100, (3, 64, 64), 2, 3, seed=0, batch_size=16)
+buf = ReplayBuffer(100, (3, 64, 64), 2, 3, seed=0)
 buf.add_first(rng.integers(0, 256, (9, 64, 64), dtype=np.uint8))
 for i in range(40):
     frame = rng.integers(0, 256, (9, 64, 64), dtype=np.uint8)
     buf.add(rng.uniform(-1, 1, 2), float(i % 3), frame, False)
 torch.manual_seed(0)
-agent = make("alda", (9, 64, 64), 2)
+agent = make("alda", (9, 64, 64), 2, batch_size=16)
 for s in range(3):
     agent.update(buf, s)
 h = hashlib.sha256()

@@ -235,12 +235,21 @@ def config_classes() -> dict[str, type]:
 
 
 def make(name: str, obs_shape: tuple[int, ...], action_dim: int, config: Any = None,
-         speed: SpeedConfig | dict[str, Any] | None = None) -> Agent:
+         speed: SpeedConfig | dict[str, Any] | None = None,
+         batch_size: int | None = None) -> Agent:
     """Build agent `name`. `config` is its config dataclass (used as it is), a dict of
     overrides (checked and built once), or None; `speed` the speed section (a SpeedConfig
-    or a dict; None: fp32 eager)."""
+    or a dict; None: fp32 eager); `batch_size` the transitions per update of an agent that
+    samples transitions (None: its default, 128; an agent of sequences takes its own from
+    its config, and refuses one here)."""
     cls = agent_class(name)
-    agent = cls(obs_shape, action_dim, agent_config(cls.config_class, config))
+    kwargs: dict[str, Any] = {}
+    if batch_size is not None:
+        if cls.samples != "transitions":
+            raise AldaError(f"agent {name} samples {cls.samples}, its own batch of them "
+                            "(agent.batch_size): it takes no batch of transitions")
+        kwargs["batch_size"] = batch_size
+    agent = cls(obs_shape, action_dim, agent_config(cls.config_class, config), **kwargs)
     if speed is not None:
         agent.use_speed(speed if isinstance(speed, SpeedConfig) else
                         build_dataclass(SpeedConfig, speed, prefix="speed"))
@@ -269,7 +278,10 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
                              if not isinstance(checkpoint, dict) else "checkpoint")
     cfg = build_dataclass(Config, state["config"])
     cfg.agent = agent_config(cls.config_class, cfg.agent)  # built once, kept in the config
-    agent = cls(tuple(state["obs_shape"]), state["action_dim"], cfg.agent)
+    # An agent of transitions goes on with its run's batch (an agent of sequences has its
+    # own in cfg.agent).
+    batch = {"batch_size": cfg.train.batch_size} if cls.samples == "transitions" else {}
+    agent = cls(tuple(state["obs_shape"]), state["action_dim"], cfg.agent, **batch)
     agent.use_speed(cfg.speed)
     agent.to(device)
     try:

@@ -33,10 +33,10 @@ class Agent(nn.Module, abc.ABC):
 
     The training loop calls `act` every step, the pre-training phase once when the random
     seed phase ends, then `update(replay, step)` once per agent step; the agent pulls what
-    it needs from the replay buffer. Optional capabilities are small protocols below,
-    checked by type: `Recurrent` (state while acting), `Pretrains` (a pre-training phase
-    of its own), and what `alda analyze` reads (`FrameLatents`, `LatentModel`,
-    `DecodesLatents`).
+    it needs from the replay buffer, in batches of its own size (`samples`). Optional
+    capabilities are small protocols below, checked by type: `Recurrent` (state while
+    acting), `Pretrains` (a pre-training phase of its own), and what `alda analyze` reads
+    (`FrameLatents`, `LatentModel`, `DecodesLatents`).
     """
 
     name: ClassVar[str]
@@ -44,6 +44,11 @@ class Agent(nn.Module, abc.ABC):
     # Attribute paths of the conv stacks `self.fast` runs (e.g. ("encoder", "decoder")):
     # what the speed section applies to. An agent without any takes fp32 eager only.
     conv_stacks: ClassVar[tuple[str, ...]] = ()
+    # What `update` draws from the replay: "transitions" (the run's train.batch_size of
+    # them, a protocol setting the same for every agent, handed to the agent when it is
+    # built: `make(..., batch_size=)`) or "sequences" (an agent's own batch of them, RePo's
+    # agent.batch_size; train.batch_size does not apply).
+    samples: ClassVar[str] = "transitions"
     # Overrides that make a run of this agent take seconds (small frames and networks):
     # the per-agent tests run every registered agent with them (tests/test_agents.py).
     tiny_settings: ClassVar[tuple[str, ...]] = ()

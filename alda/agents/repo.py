@@ -185,6 +185,7 @@ class RePo(Agent):
     config_class = RePoConfig
     config: RePoConfig
     conv_stacks = ("encoder",)
+    samples = "sequences"  # agent.batch_size of them, the release's 50
     # 64px (its unpadded encoder), short sequences, one update a step.
     tiny_settings = ("agent.belief_size=16", "agent.state_size=4", "agent.hidden_size=16",
                      "agent.batch_size=2", "agent.sequence_length=4", "agent.horizon=3",

@@ -201,9 +201,12 @@ class SAC(Agent):
     representation_class: ClassVar[type[Representation]]
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, config: Any = None,
-                 representation: Representation | None = None):
+                 representation: Representation | None = None, *, batch_size: int = 128):
         config = config or self.default_config()
         super().__init__(obs_shape, action_dim, config)
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.batch_size = int(batch_size)  # transitions per update (`samples`)
         rep = representation or self.representation_class(self.obs_shape, config)
         object.__setattr__(self, "representation", rep)  # its modules are adopted below
         self.adopt()
@@ -314,7 +317,7 @@ class SAC(Agent):
                                   "gaussian_entropy": gauss_entropy.mean()}
 
     def update(self, replay: ReplayBuffer, step: int) -> dict[str, float]:
-        return self.update_batch(replay.sample(), step)
+        return self.update_batch(replay.sample(self.batch_size), step)
 
     def update_batch(self, batch: Any, step: int) -> dict[str, float]:
         """One update on `batch`: critic, actor and temperature, representation, targets."""

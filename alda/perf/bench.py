@@ -58,7 +58,7 @@ class OneBatch:
     def __init__(self, batch: Any):
         self.batch = batch
 
-    def sample(self, batch_size: int | None = None) -> Any:
+    def sample(self, batch_size: int) -> Any:
         return self.batch
 
     def sample_sequences(self, batch_size: int, length: int) -> Any:

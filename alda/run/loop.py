@@ -44,7 +44,7 @@ from alda.agents.base import (
     pretrain_update,
     reset_episode,
 )
-from alda.config import Config, replay_capacity
+from alda.config import Config, note, replay_capacity
 from alda.config import make_config as _make_config
 from alda.envs import SUITES
 from alda.errors import AldaError
@@ -84,14 +84,20 @@ def check_observation(cfg: Config) -> None:
                         f"env.observation={reads}")
 
 
+def transition_batch(cfg: Config) -> int | None:
+    """train.batch_size, the protocol's transitions per update, for an agent that samples
+    transitions; None for one that samples its own batch of sequences (RePo)."""
+    return cfg.train.batch_size if agent_class(cfg.agent_name).samples == "transitions" \
+        else None
+
+
 def make_replay(cfg: Config, obs_shape: tuple[int, ...], action_dim: int) -> ReplayBuffer:
     """The run's replay: frames (env.observation=pixels) or state vectors (state)."""
     t = cfg.train
     if cfg.env.observation == "state":
-        return StateReplay(replay_capacity(t), obs_shape[0], action_dim, seed=t.seed,
-                           batch_size=t.batch_size)
+        return StateReplay(replay_capacity(t), obs_shape[0], action_dim, seed=t.seed)
     return ReplayBuffer(replay_capacity(t), (3, *obs_shape[1:]), action_dim,
-                        cfg.env.frame_stack, seed=t.seed, batch_size=t.batch_size)
+                        cfg.env.frame_stack, seed=t.seed)
 
 
 def resume_config(run_dir: Path, overrides: list[str] | None = None) -> Config:
@@ -425,7 +431,12 @@ class Trainer:
         self.env = make_suite_env(cfg.env, cfg.env.train_suite, t.seed)
         obs_shape = self.env.observation_space.shape
         self.action_dim = int(self.env.action_space.shape[0])
-        self.agent = make(cfg.agent_name, obs_shape, self.action_dim, cfg.agent, cfg.speed)
+        self.agent = make(cfg.agent_name, obs_shape, self.action_dim, cfg.agent, cfg.speed,
+                          batch_size=transition_batch(cfg))
+        if transition_batch(cfg) is None:  # its own batch: said once, not silently ignored
+            own = getattr(self.agent.config, "batch_size", "its own number")
+            note(f"train.batch_size ({t.batch_size}) does not apply to {cfg.agent_name}: it "
+                 f"samples {self.agent.samples}, agent.batch_size ({own}) of them")
         self.agent.check_episode_length(self.env.max_agent_steps)
         self.agent.to(self.device)
         self.precision, why = run_precision(cfg, self.agent, self.device)
