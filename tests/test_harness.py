@@ -58,7 +58,7 @@ class ToyAgent(Agent):
         return a.numpy()
 
     def update(self, replay: ReplayBuffer, step: int) -> dict[str, float]:
-        batch = replay.sample()
+        batch = replay.sample(self.batch_size)  # the run's train.batch_size, set by make
         loss = (self.value(self.features(batch.obs)) - batch.reward).pow(2).mean()
         self.optimizer.zero_grad()
         loss.backward()

@@ -243,17 +243,24 @@ def make(name: str, obs_shape: tuple[int, ...], action_dim: int, config: Any = N
     samples transitions (None: its default, 128; an agent of sequences takes its own from
     its config, and refuses one here)."""
     cls = agent_class(name)
-    kwargs: dict[str, Any] = {}
+    if batch_size is not None and cls.samples != "transitions":
+        raise AldaError(f"agent {name} samples {cls.samples}, its own batch of them "
+                        "(agent.batch_size): it takes no batch of transitions")
+    agent = cls(obs_shape, action_dim, agent_config(cls.config_class, config))
     if batch_size is not None:
-        if cls.samples != "transitions":
-            raise AldaError(f"agent {name} samples {cls.samples}, its own batch of them "
-                            "(agent.batch_size): it takes no batch of transitions")
-        kwargs["batch_size"] = batch_size
-    agent = cls(obs_shape, action_dim, agent_config(cls.config_class, config), **kwargs)
+        set_batch_size(agent, batch_size)
     if speed is not None:
         agent.use_speed(speed if isinstance(speed, SpeedConfig) else
                         build_dataclass(SpeedConfig, speed, prefix="speed"))
     return agent
+
+
+def set_batch_size(agent: Agent, batch_size: int) -> None:
+    """The transitions per update of an agent that samples transitions (`self.batch_size`,
+    what the SAC core draws)."""
+    if int(batch_size) < 1:
+        raise AldaError(f"the batch size must be >= 1, got {batch_size}")
+    agent.batch_size = int(batch_size)
 
 
 @dataclass
@@ -278,10 +285,9 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
                              if not isinstance(checkpoint, dict) else "checkpoint")
     cfg = build_dataclass(Config, state["config"])
     cfg.agent = agent_config(cls.config_class, cfg.agent)  # built once, kept in the config
-    # An agent of transitions goes on with its run's batch (an agent of sequences has its
-    # own in cfg.agent).
-    batch = {"batch_size": cfg.train.batch_size} if cls.samples == "transitions" else {}
-    agent = cls(tuple(state["obs_shape"]), state["action_dim"], cfg.agent, **batch)
+    agent = cls(tuple(state["obs_shape"]), state["action_dim"], cfg.agent)
+    if cls.samples == "transitions":  # it goes on with its run's batch
+        set_batch_size(agent, cfg.train.batch_size)
     agent.use_speed(cfg.speed)
     agent.to(device)
     try:

@@ -45,9 +45,9 @@ class Agent(nn.Module, abc.ABC):
     # what the speed section applies to. An agent without any takes fp32 eager only.
     conv_stacks: ClassVar[tuple[str, ...]] = ()
     # What `update` draws from the replay: "transitions" (the run's train.batch_size of
-    # them, a protocol setting the same for every agent, handed to the agent when it is
-    # built: `make(..., batch_size=)`) or "sequences" (an agent's own batch of them, RePo's
-    # agent.batch_size; train.batch_size does not apply).
+    # them, a protocol setting the same for every agent, which `make(..., batch_size=)`
+    # hands to the agent as `self.batch_size`) or "sequences" (an agent's own batch of
+    # them, RePo's agent.batch_size; train.batch_size does not apply).
     samples: ClassVar[str] = "transitions"
     # Overrides that make a run of this agent take seconds (small frames and networks):
     # the per-agent tests run every registered agent with them (tests/test_agents.py).

@@ -295,8 +295,8 @@ class DARLA(ShowsFrameLatents, ShowsDecoder, SAC):
                      "agent.vae_hidden=16")
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
-                 config: DARLAConfig | None = None, *, batch_size: int = 128):
-        super().__init__(obs_shape, action_dim, config, batch_size=batch_size)
+                 config: DARLAConfig | None = None):
+        super().__init__(obs_shape, action_dim, config)
         if self.representation.dae is not None:
             self.conv_stacks = (*type(self).conv_stacks, "dae.encoder", "dae.decoder")
 

@@ -198,15 +198,13 @@ class SAC(Agent):
     core builds the heads that read it."""
 
     config: SACCoreConfig  # SACConfig but for agents that size the heads themselves
+    batch_size: int = 128  # transitions per update: the run's, as `make` sets it
     representation_class: ClassVar[type[Representation]]
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, config: Any = None,
-                 representation: Representation | None = None, *, batch_size: int = 128):
+                 representation: Representation | None = None):
         config = config or self.default_config()
         super().__init__(obs_shape, action_dim, config)
-        if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        self.batch_size = int(batch_size)  # transitions per update (`samples`)
         rep = representation or self.representation_class(self.obs_shape, config)
         object.__setattr__(self, "representation", rep)  # its modules are adopted below
         self.adopt()
