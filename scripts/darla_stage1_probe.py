@@ -87,8 +87,8 @@ def means(agent, images: np.ndarray) -> np.ndarray:
 @torch.no_grad()
 def dae_codes(agent, images: np.ndarray) -> np.ndarray:
     x = torch.as_tensor(images)
-    return torch.cat([agent.dae.encoder(chunk.float() / 255) for chunk in x.split(256)]
-                     ).numpy()
+    dae = agent.representation.dae
+    return torch.cat([dae.encoder(chunk.float() / 255) for chunk in x.split(256)]).numpy()
 
 
 def probe(train_x: np.ndarray, train_y: np.ndarray, test_x: np.ndarray,
@@ -153,14 +153,15 @@ def main(argv: list[str] | None = None) -> int:
 
     untrained = probe(means(agent, train_images), train_states,
                       means(agent, held_images), held_states)
-    n_dae = agent.dae_length(args.frames)
+    dae = agent.representation.dae  # None with the pixel target
+    n_dae = agent.representation.dae_length(args.frames)
     total = agent.pretrain_length(0, args.frames)
     print(f"stage 1: {n_dae} DAE updates, then {total - n_dae} beta-VAE updates "
           f"({args.reconstruction} target) on {args.frames} frames", flush=True)
     rows: list[dict] = []
     first, dae_s = 0, 0.0
     if args.dae_from is not None:
-        agent.dae.load_state_dict(torch.load(args.dae_from, weights_only=True)["dae"])
+        dae.load_state_dict(torch.load(args.dae_from, weights_only=True)["dae"])
         first = n_dae
         print(f"DAE loaded from {args.dae_from}: its {n_dae} updates skipped", flush=True)
     t1 = time.time()
@@ -178,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{time.time() - t1:.0f} s", flush=True)
     stage1_s = time.time() - t1
 
-    torch.save({"dae": agent.dae.state_dict() if agent.dae is not None else {},
+    torch.save({"dae": dae.state_dict() if dae is not None else {},
                 "vae": agent.vae.state_dict()}, out / "networks.pt")
     fields = ["update", "phase", "dae_loss", "vae_loss", "reconstruction", "kl"]
     with open(out / "updates.csv", "w", newline="") as f:
@@ -189,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     trained = probe(means(agent, train_images), train_states, means(agent, held_images),
                     held_states)
     results = {"untrained encoder": untrained, "trained encoder": trained}
-    if agent.dae is not None:
+    if dae is not None:
         results["DAE code J"] = probe(dae_codes(agent, train_images), train_states,
                                       dae_codes(agent, held_images), held_states)
     idx = np.linspace(0, len(held_images) - 1, 8).astype(int)
@@ -199,9 +200,9 @@ def main(argv: list[str] | None = None) -> int:
                                 f"DARLA stage 1 ({args.reconstruction} target): held-out "
                                 "frames over their reconstructions from the means",
                                 out / "reconstructions.png")
-        if agent.dae is not None:
+        if dae is not None:
             x = torch.as_tensor(held_images[idx]).float() / 255
-            dae_out = torch.sigmoid(agent.dae.decoder(agent.dae.encoder(x)))
+            dae_out = torch.sigmoid(dae.decoder(dae.encoder(x)))
             figures.reconstructions(held_images[idx], (dae_out * 255).round().byte().numpy(),
                                     "DARLA's DAE: held-out frames over its reconstructions "
                                     "(unmasked input)", out / "dae_reconstructions.png")
