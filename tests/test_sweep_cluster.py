@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import hashlib
 import json
 import os
@@ -417,8 +418,11 @@ def test_a_full_disk_stops_the_sweep_with_one_line_and_the_same_command_finishes
     wait_until(lambda: between_checkpoints(root, SEED1, cluster), 480, driver,
                "run between two checkpoints")
     filler = small_disk / "filler"
-    with open(filler, "wb") as f:  # leave 20 KB
-        f.write(b"\0" * (shutil.disk_usage(small_disk).free - 20_000))
+    try:  # leave 20 KB; the run writes meanwhile, so the disk may fill first: full too
+        with open(filler, "wb") as f:
+            f.write(b"\0" * (shutil.disk_usage(small_disk).free - 20_000))
+    except OSError as exc:
+        assert exc.errno == errno.ENOSPC, exc
     assert driver.wait() == 1, driver.text()[-4000:]
     out = driver.text()
     lines = [line for line in out.splitlines() if "is full" in line]

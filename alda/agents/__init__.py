@@ -302,4 +302,5 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
 __all__ = ["AGENTS", "ENTRY_POINT_GROUP", "USER_IMPORTS", "Agent", "ALDAConfig",
            "LoadedAgent", "SAC", "SACALDA", "SACConfig", "agent_class", "agent_origin",
            "config_classes", "ensure_from_record", "ensure_registered",
-           "import_agent_modules", "load_agent", "make", "register", "worker_imports"]
+           "import_agent_modules", "load_agent", "make", "register", "set_batch_size",
+           "worker_imports"]

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from alda.agents import agent_class, make, worker_imports
+from alda.agents import agent_class, make, set_batch_size, worker_imports
 from alda.agents.sac_alda import SeparatePassesALDA
 from alda.config import SpeedConfig, build_dataclass
 from alda.networks import conv_layers, run_in_channels_last
@@ -28,13 +28,18 @@ from alda.replay import ReplayBuffer
 OBS = (9, 64, 64)
 
 
-def build_variant(agent_name: str, variant: dict[str, Any], action_dim: int) -> Any:
+def build_variant(agent_name: str, variant: dict[str, Any], action_dim: int,
+                  batch_size: int = 128) -> Any:
     """The agent a bench variant times: `{"agent": settings, "speed": the speed section,
-    "separate_passes": the reference computation (alda only)}`."""
+    "separate_passes": the reference computation (alda only)}`; an agent of transitions
+    draws `batch_size` of them, as in a run."""
     cls = SeparatePassesALDA if variant.get("separate_passes") else agent_class(agent_name)
     cfg = build_dataclass(cls.config_class, dict(variant.get("agent", {})), prefix="agent")
     speed = build_dataclass(SpeedConfig, dict(variant.get("speed", {})), prefix="speed")
-    return cls(OBS, action_dim, cfg).use_speed(speed)
+    agent = cls(OBS, action_dim, cfg)
+    if cls.samples == "transitions":
+        set_batch_size(agent, batch_size)
+    return agent.use_speed(speed)
 
 
 def _filled_replay(action_dim: int, n: int = 2000, seed: int = 0, side: int = 64
@@ -118,14 +123,16 @@ def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.
     compiled graphs (the counter hooks every module) left them recompiled slower than
     before, and the arithmetic is the same."""
     eager_cfg = with_speed(cfg, compile="off")
+    batch_size = len(batches[0].reward)  # sequences: unused (the agent's own)
     torch.manual_seed(0)
-    counted = build_variant(agent_name, eager_cfg, action_dim).to(device)
+    counted = build_variant(agent_name, eager_cfg, action_dim, batch_size).to(device)
     with FlopCounterMode(display=False) as counter:
         counted.update(OneBatch(batches[0]), 0)
         counted.update(OneBatch(batches[1]), 1)
     torch.manual_seed(0)
     compiled = cfg.get("speed", {}).get("compile", "off") != "off"
-    agent = build_variant(agent_name, cfg, action_dim).to(device) if compiled else counted
+    agent = (build_variant(agent_name, cfg, action_dim, batch_size).to(device) if compiled
+             else counted)
     for s in range(2):  # warm-up (allocator, oneDNN kernels, compilation)
         agent.update(OneBatch(batches[s]), s)
     return agent, counter.get_total_flops() / 2 / 1e9
