@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from alda.agents import make
+from alda.evaluate import make_suite_env
 from alda.run.directory import config_from_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,9 +25,11 @@ def test_there_are_committed_runs_to_check():
                                            for r in RUNS])
 def test_a_committed_run_config_loads_and_builds_its_agent(run):
     cfg = config_from_run(run)
-    channels = 3 * cfg.env.frame_stack
-    agent = make(cfg.agent_name, (channels, cfg.env.image_size, cfg.env.image_size), 1,
-                 config=cfg.agent)
+    if cfg.env.observation == "state":  # a state control: the task's state vector
+        obs_shape = make_suite_env(cfg.env, "train", 0).observation_space.shape
+    else:
+        obs_shape = (3 * cfg.env.frame_stack, cfg.env.image_size, cfg.env.image_size)
+    agent = make(cfg.agent_name, obs_shape, 1, config=cfg.agent)
     assert agent.name == cfg.agent_name  # every recorded agent key is still accepted
     # ... and reaches the agent with its recorded value, but the keys that did nothing
     # (qlae's beta, sac_ae's embedding_size: ignored with a note) and those a release
