@@ -20,11 +20,18 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+
+
+def on_device(sample: Any, device: torch.device | str) -> Any:
+    """The same replay sample (a dataclass of tensors) with every field on `device`."""
+    return type(sample)(**{f.name: getattr(sample, f.name).to(device, non_blocking=True)
+                           for f in fields(sample)})
 
 
 @dataclass
@@ -50,8 +57,7 @@ class Batch:
         return torch.cat([self.obs[:, 3:], self.next_frame], dim=1)
 
     def to(self, device: torch.device | str) -> Batch:
-        return Batch(*(getattr(self, f).to(device, non_blocking=True) for f in
-                       ("obs", "next_frame", "action", "reward", "not_done")))
+        return on_device(self, device)
 
 
 @dataclass
@@ -75,9 +81,7 @@ class SequenceBatch:
     has_next: torch.Tensor
 
     def to(self, device: torch.device | str) -> SequenceBatch:
-        return SequenceBatch(*(getattr(self, f).to(device, non_blocking=True) for f in
-                               ("frames", "action", "reward", "not_done", "is_first",
-                                "has_next")))
+        return on_device(self, device)
 
 
 class ReplayBuffer:
@@ -267,8 +271,7 @@ class StateBatch:
     not_done: torch.Tensor
 
     def to(self, device: torch.device | str) -> StateBatch:
-        return StateBatch(*(getattr(self, f).to(device, non_blocking=True) for f in
-                            ("obs", "next_obs", "action", "reward", "not_done")))
+        return on_device(self, device)
 
 
 class StateReplay(ReplayBuffer):

@@ -255,6 +255,13 @@ def make(name: str, obs_shape: tuple[int, ...], action_dim: int, config: Any = N
     return agent
 
 
+def transition_batch(cfg: Config) -> int | None:
+    """A run's train.batch_size, the protocol's transitions per update, for an agent that
+    samples transitions; None for one that samples its own batch of sequences (RePo)."""
+    return cfg.train.batch_size if agent_class(cfg.agent_name).samples == "transitions" \
+        else None
+
+
 def set_batch_size(agent: Agent, batch_size: int) -> None:
     """The transitions per update of an agent that samples transitions (`self.batch_size`,
     what the SAC core draws)."""
@@ -286,8 +293,9 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
     cfg = build_dataclass(Config, state["config"])
     cfg.agent = agent_config(cls.config_class, cfg.agent)  # built once, kept in the config
     agent = cls(tuple(state["obs_shape"]), state["action_dim"], cfg.agent)
-    if cls.samples == "transitions":  # it goes on with its run's batch
-        set_batch_size(agent, cfg.train.batch_size)
+    batch = transition_batch(cfg)
+    if batch is not None:  # it goes on with its run's batch
+        set_batch_size(agent, batch)
     agent.use_speed(cfg.speed)
     agent.to(device)
     try:
@@ -303,4 +311,4 @@ __all__ = ["AGENTS", "ENTRY_POINT_GROUP", "USER_IMPORTS", "Agent", "ALDAConfig",
            "LoadedAgent", "SAC", "SACALDA", "SACConfig", "agent_class", "agent_origin",
            "config_classes", "ensure_from_record", "ensure_registered",
            "import_agent_modules", "load_agent", "make", "register", "set_batch_size",
-           "worker_imports"]
+           "transition_batch", "worker_imports"]

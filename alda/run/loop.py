@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from alda.agents import agent_class, agent_origin, config_classes, make
+from alda.agents import agent_class, agent_origin, config_classes, make, transition_batch
 from alda.agents.base import (
     Agent,
     episode_state,
@@ -82,13 +82,6 @@ def check_observation(cfg: Config) -> None:
         raise AldaError(f"agent {cfg.agent_name} reads env.observation={reads}, and this "
                         f"config has env.observation={cfg.env.observation}; set "
                         f"env.observation={reads}")
-
-
-def transition_batch(cfg: Config) -> int | None:
-    """train.batch_size, the protocol's transitions per update, for an agent that samples
-    transitions; None for one that samples its own batch of sequences (RePo)."""
-    return cfg.train.batch_size if agent_class(cfg.agent_name).samples == "transitions" \
-        else None
 
 
 def make_replay(cfg: Config, obs_shape: tuple[int, ...], action_dim: int) -> ReplayBuffer:
@@ -431,9 +424,10 @@ class Trainer:
         self.env = make_suite_env(cfg.env, cfg.env.train_suite, t.seed)
         obs_shape = self.env.observation_space.shape
         self.action_dim = int(self.env.action_space.shape[0])
+        batch = transition_batch(cfg)
         self.agent = make(cfg.agent_name, obs_shape, self.action_dim, cfg.agent, cfg.speed,
-                          batch_size=transition_batch(cfg))
-        if transition_batch(cfg) is None:  # its own batch: said once, not silently ignored
+                          batch_size=batch)
+        if batch is None:  # its own batch: said once, not silently ignored
             own = getattr(self.agent.config, "batch_size", "its own number")
             note(f"train.batch_size ({t.batch_size}) does not apply to {cfg.agent_name}: it "
                  f"samples {self.agent.samples}, agent.batch_size ({own}) of them")
