@@ -353,7 +353,7 @@ def test_bad_input_is_one_clear_error_each(tmp_path, capsys):
     assert "cartpole-balance, walker-walk" in err and "one figure per task" in err
 
 
-def test_svea_runs_are_named_by_their_augmentation_and_unknown_agents_by_name(tmp_path):
+def test_svea_and_darla_runs_are_named_by_their_variant_and_unknown_agents_by_name(tmp_path):
     # The paper's SVEA row is the Places365 overlay: a conv run must not pass for it.
     runs = [make_run(tmp_path, f"s{seed}", {"train": 500.0}, agent="svea", seed=seed)
             for seed in (1, 2)]
@@ -363,6 +363,15 @@ def test_svea_runs_are_named_by_their_augmentation_and_unknown_agents_by_name(tm
     assert load_run(runs[0]).agent == "svea (conv)"
     assert load_run(runs[1]).agent == "svea (overlay)"  # the config's default
     assert load_run(make_run(tmp_path, "a", {"train": 1.0})).agent == "alda"
+    # DARLA's pixel-target runs (every config from before the DAE target has no key) are
+    # not DARLA's own beta-VAE_DAE.
+    darla = [make_run(tmp_path, f"d{seed}", {"train": 1.0}, agent="darla", seed=seed)
+             for seed in (1, 2)]
+    config = yaml.safe_load((darla[1] / "config.yaml").read_text())
+    config["agent"] = {"reconstruction": "dae"}
+    (darla[1] / "config.yaml").write_text(yaml.safe_dump(config))
+    assert load_run(darla[0]).agent == "darla (pixel target)"
+    assert load_run(darla[1]).agent == "darla"
     assert load_run(make_run(tmp_path, "x", {"train": 1.0}, agent="someones_ppo")).agent \
         == "someones_ppo"
 

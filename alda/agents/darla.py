@@ -294,6 +294,14 @@ class DARLA(ShowsFrameLatents, ShowsDecoder, SAC):
                      "agent.vae_updates=1", "agent.vae_batch_size=4", "agent.latent_dim=4",
                      "agent.vae_hidden=16")
 
+    @classmethod
+    def report_label(cls, agent_config: dict[str, Any]) -> str:
+        """"darla" for DARLA's own beta-VAE_DAE; "darla (pixel target)" for the beta-VAE
+        with the Bernoulli pixel loss (the key's default, so every config written before
+        the DAE target, the cartpole comparison's first DARLA runs, is named as that)."""
+        target = agent_config.get("reconstruction", DARLAConfig.reconstruction)
+        return cls.name if target == "dae" else f"{cls.name} (pixel target)"
+
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int,
                  config: DARLAConfig | None = None):
         super().__init__(obs_shape, action_dim, config)
