@@ -4,7 +4,10 @@ console log of it), `alda analyze` of each run's final checkpoint, its final che
 the benchmark's own data where given (--colors, --videos: official_eval.csv), and
 `alda report` over every run the results folder holds, collected now or before (with
 `--versus alda` once an ALDA run is among them, and the zero-force level of
-constant_action_baseline.csv drawn in its figure where the folder holds that file).
+constant_action_baseline.csv drawn in its figure where the folder holds that file, with
+any other constant action --constants names). A state-based control kept in the folder
+is copied by hand and left out of the report: it checks the harness, it is no agent of
+the comparison.
 
     MUJOCO_GL=egl .venv/bin/python scripts/collect_comparison.py \\
         runs/comparison_cartpole docs/results/comparison_cartpole --frames 1000 \\
@@ -108,20 +111,38 @@ def official_eval(run: Path, dest: Path, colors: Path | None, videos: Path | Non
         writer.writerows(rows)
 
 
-def zero_force_reference(out: Path) -> list[str]:
-    """`alda report --reference` for the no-force level that
-    scripts/constant_action_baseline.py wrote to OUT/constant_action_baseline.csv (the
-    mean over its seeds), or nothing where the folder has no such file."""
+def constant_references(out: Path, actions: tuple[float, ...] = (0.0,)) -> list[str]:
+    """`alda report --reference` for each of the constant actions given that
+    scripts/constant_action_baseline.py wrote to OUT/constant_action_baseline.csv (the mean
+    over its seeds; action 0 is "no force"), or nothing for one the folder has no row of."""
     path = out / "constant_action_baseline.csv"
     if not path.is_file():
         return []
     with open(path, newline="") as f:
-        rows = [r for r in csv.DictReader(f)
-                if r["policy"] == "constant" and float(r["action"]) == 0.0]
-    if not rows:
-        return []
-    mean = sum(float(r["return_mean"]) for r in rows) / len(rows)
-    return ["--reference", f"no force (mean of {len(rows)} seeds)={mean:.1f}"]
+        rows = [r for r in csv.DictReader(f) if r["policy"] == "constant"]
+    references = []
+    for action in actions:
+        level = [float(r["return_mean"]) for r in rows if float(r["action"]) == action]
+        if level:
+            name = "no force" if action == 0 else f"constant action {action:g}"
+            references += ["--reference", f"{name} (mean of {len(level)} seeds)="
+                           f"{sum(level) / len(level):.1f}"]
+    return references
+
+
+def zero_force_reference(out: Path) -> list[str]:
+    """The no-force level alone (the cartpole comparison's only constant reference)."""
+    return constant_references(out, (0.0,))
+
+
+def reads_frames(run: Path) -> bool:
+    """Whether the run's agent reads pixels: a state-based control (SAC or RePo on the
+    task's state vector) kept in a results folder is a check of the harness, not an agent
+    of the comparison, so the report leaves it out."""
+    from alda.agents import agent_class
+
+    cls = agent_class(yaml.safe_load((run / "config.yaml").read_text())["agent_name"])
+    return getattr(cls, "observation", "pixels") != "state"
 
 
 def official_table(out: Path) -> None:
@@ -198,6 +219,9 @@ def main() -> int:
                    "official data again where done")
     p.add_argument("--colors", type=Path, help="DMC-GB colour presets folder (or file)")
     p.add_argument("--videos", type=Path, help="video_hard's mp4 folder")
+    p.add_argument("--constants", type=float, nargs="+", default=[0.0],
+                   help="constant actions of constant_action_baseline.csv drawn as "
+                   "reference levels (default: 0, no force)")
     args = p.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     runs = sorted(r for r in args.root.iterdir() if (r / "config.yaml").is_file())
@@ -228,7 +252,8 @@ def main() -> int:
         official = dest / "official_eval.csv"
         if (args.colors or args.videos) and (args.reanalyze or not official.is_file()):
             official_eval(run, dest, args.colors, args.videos)
-    collected = sorted(r for r in args.out.glob("*") if (r / "summary.json").is_file())
+    collected = sorted(r for r in args.out.glob("*")
+                       if (r / "summary.json").is_file() and reads_frames(r))
     if collected:
         from alda.report.runs import load_run
 
@@ -236,7 +261,7 @@ def main() -> int:
         versus = (["--versus", "alda"] if any(load_run(r).agent == "alda" for r in collected)
                   else [])
         alda("report", *map(str, collected), "--out", str(args.out / "report"), *versus,
-             *zero_force_reference(args.out))
+             *constant_references(args.out, tuple(args.constants)))
     official_table(args.out)
     print(f"{len(done)} of {len(runs)} runs collected into {args.out} ({len(collected)} "
           "there in all)")
