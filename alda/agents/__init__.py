@@ -51,6 +51,7 @@ from alda.agents.sac_state import StateSAC
 from alda.agents.svea import SVEA
 from alda.config import Config, SpeedConfig, agent_config, build_dataclass
 from alda.errors import AldaError
+from alda.run.checkpoint_files import load_checkpoint
 
 AGENTS: dict[str, type[Agent]] = {}
 # The modules imported because the user named them (`--import`, a sweep file's
@@ -285,8 +286,6 @@ def load_agent(checkpoint: str | Path | dict[str, Any],
                device: str | torch.device = "cpu") -> LoadedAgent:
     """The agent of a checkpoint (a path, or a state already loaded), with its weights and
     optimiser states, on `device`, and the run's config."""
-    from alda.run.checkpoint_files import load_checkpoint
-
     state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint, device)
     cls = ensure_from_record(state, f"checkpoint {checkpoint}"
                              if not isinstance(checkpoint, dict) else "checkpoint")

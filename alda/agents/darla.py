@@ -47,6 +47,7 @@ from alda.agents.sac import (
 from alda.config import option
 from alda.errors import AldaError
 from alda.replay import Batch, ReplayBuffer
+from alda.run.checkpoint_files import load_checkpoint
 
 
 class FrameDecoder(nn.Module):
@@ -354,8 +355,6 @@ def stage_one_dae_updates(config: DARLAConfig, seed_steps: int) -> int:
 
 def stage_one_model(path: str) -> dict[str, torch.Tensor]:
     """The beta-VAE weights of a DARLA checkpoint (stage 1 done), for `vae_from`."""
-    from alda.run.checkpoint_files import load_checkpoint
-
     state = load_checkpoint(path)
     if state.get("agent_name") != "darla":
         raise AldaError(f"agent.vae_from={path} is a checkpoint of "

@@ -57,6 +57,7 @@ class DenoisingAutoencoder(nn.Module):
 
     def __init__(self, image_size: int = 64, bottleneck: int = 100, hidden: int = 256):
         super().__init__()
+        # Here, not at the top: alda.agents.darla imports this module (an import cycle).
         from alda.agents.darla import FrameDecoder
 
         self.bottleneck = bottleneck
@@ -87,6 +88,7 @@ def beta_vae_dae_loss(target_features: torch.Tensor, reconstruction_features: to
     """DARLA's beta-VAE_DAE loss, per frame (mean over the batch): the squared L2 distance
     between J(x) (`target_features`, (B, N)) and J(x_hat) (`reconstruction_features`)
     plus beta times the KL of N(mu, exp(logvar)) from N(0, I)."""
+    # Here, not at the top: alda.agents.darla imports this module (an import cycle).
     from alda.agents.darla import kl_to_standard_normal
 
     reconstruction = (reconstruction_features - target_features).pow(2).flatten(1).sum(-1)
