@@ -44,6 +44,7 @@ from alda.report.figures import (
     plot_forest,
     plot_task,
 )
+from alda.report.html import write_html
 from alda.report.output import output_error, write_text
 from alda.report.runs import Run, check_distinct, find_runs, group, load_run
 from alda.report.statistics import HOLM_LEVEL
@@ -173,8 +174,6 @@ def report(paths: list[str | Path], out: str | Path, by: list[str] | None = None
     write_text(out / "report.md", "\n".join(lines))
     page = None
     if html:
-        from alda.report.html import write_html
-
         page = str(write_html(out, runs, groups, lines, colours, highlight))
     return {"runs": len(counted), "loaded": len(runs), "figures": [str(p) for p in figures],
             "final": finals, "disentanglement": dis, "versus": vs, "overview": overview,

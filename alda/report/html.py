@@ -37,7 +37,9 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
+from alda.config import load_yaml
 from alda.errors import AldaError
+from alda.report.figures import display_order
 from alda.report.output import write_atomic, write_text
 
 # The figures a run's page shows, in this order, with what each is; any other PNG of its
@@ -375,8 +377,6 @@ def _tail(path: Path, lines: int) -> str | None:
 
 
 def _config(path: Path) -> dict[str, Any]:
-    from alda.config import load_yaml
-
     try:
         config = load_yaml((path / "config.yaml").read_text(), str(path / "config.yaml"))
     except Exception:  # noqa: BLE001 - the report already read it; a page shows less
@@ -429,8 +429,6 @@ def _compare(groups: dict[str, dict[str, list[Any]]], slugs: dict[str, str],
              highlight: str | None) -> tuple[str, list[str]]:
     """The side-by-side view: per task and figure kind a grid, a column per agent that has
     the kind, a row per run (in seed order); and the kinds, for the selector."""
-    from alda.report.figures import display_order
-
     order = [k for k, _, _ in RUN_FIGURES]
     kinds = sorted({k for fs in figures.values() for k, _, _ in fs},
                    key=lambda k: (order.index(k) if k in order else len(order), k))

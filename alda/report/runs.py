@@ -21,8 +21,11 @@ from typing import Any
 
 import yaml
 
+from alda.agents import agent_class
 from alda.config import load_yaml, yaml_problem
+from alda.envs.dmc import EPISODE_SIM_STEPS
 from alda.errors import AldaError
+from alda.run.directory import read_metadata
 
 
 @dataclass
@@ -63,8 +66,6 @@ def _lookup(config: dict[str, Any], key: str) -> Any:
 def agent_label(config: dict[str, Any]) -> str:
     """A run's group name: its agent's `report_label` of the config (SVEA names its
     augmentation), or the agent's name where its class cannot be imported here."""
-    from alda.agents import agent_class
-
     name = str(config.get("agent_name", "alda"))
     try:
         return agent_class(name).report_label(config.get("agent") or {})
@@ -77,8 +78,6 @@ def return_range(task: str) -> tuple[float, float]:
     suite task rewards each simulator step with a number in [0, 1], and an episode is
     `EPISODE_SIM_STEPS` (1000) simulator steps whatever the action repeat (alda/envs/dmc.py),
     so an episode's return, and a mean of them, lies in [0, 1000]."""
-    from alda.envs.dmc import EPISODE_SIM_STEPS
-
     return 0.0, float(EPISODE_SIM_STEPS)
 
 
@@ -213,8 +212,6 @@ def run_identity(path: Path, config: dict[str, Any], task: str, seed: int,
     the same start in meta.json (its `started` time, host and command: a copy, or a copy
     trained on further)."""
     import hashlib
-
-    from alda.run.directory import read_metadata
 
     who = (task, str(config.get("agent_name", "alda")), seed)
     out: list[tuple[Any, ...]] = []
