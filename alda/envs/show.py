@@ -8,6 +8,7 @@ import numpy as np
 
 from alda.envs.suites import check_suite, make_env
 from alda.errors import AldaError
+from alda.report.curves import pyplot
 
 
 def suite_frames(
@@ -51,8 +52,6 @@ def suite_frames(
 
 def save_grid(images: dict[str, list[np.ndarray]], out: str | Path, title: str = "") -> Path:
     """Write the rows as a labelled PNG."""
-    from alda.report.curves import pyplot
-
     plt = pyplot()
 
     out = Path(out)

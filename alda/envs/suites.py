@@ -6,8 +6,11 @@ from pathlib import Path
 
 import gymnasium as gym
 
+from alda.envs.colors import ColorPresets, presets_for
+from alda.envs.distracting import dcs_distractions
 from alda.envs.dmc import Distraction, PixelDMC, parse_task
 from alda.envs.state import StateDMC, check_observation_kind
+from alda.envs.videos import VideoBackground, open_videos
 from alda.errors import AldaError
 
 SUITES: tuple[str, ...] = (
@@ -48,17 +51,11 @@ def build_distractions(
     if suite == "train":
         return []
     if suite in ("color_easy", "color_hard"):
-        from alda.envs.colors import ColorPresets, presets_for
-
         presets, source = presets_for(suite, colors)
         return [ColorPresets(suite, presets, source)]
-    from alda.envs.videos import VideoBackground, open_videos
-
     source = open_videos(videos, suite)
     if suite in ("video_easy", "video_hard"):
         return [VideoBackground(suite, source)]
-    from alda.envs.distracting import dcs_distractions
-
     return dcs_distractions(domain, intensity, source, image_size)
 
 
