@@ -788,8 +788,8 @@ def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
                         f"{quoted(t.seed)}")
     used = {*t.eval_suites, e.train_suite}
     if "distracting_cs" in used or e.intensity < 0:
-        # Here, not at the top: alda.envs brings gymnasium (0.3-0.8 s) to every importer of
-        # alda.config (alda.agents, alda.report, alda.sweep); only this check needs it.
+        # Here, not at the top: alda.config imports no alda.envs (the layering test of
+        # tests/test_harness.py), which would bring gymnasium to every importer of it.
         from alda.envs.suites import DCS_INTENSITIES
 
         if not any(abs(e.intensity - v) < 1e-9 for v in DCS_INTENSITIES):
@@ -807,8 +807,8 @@ def validate(cfg: Config, suites: list[str] | tuple[str, ...]) -> None:
         if path is not None and not Path(path).exists():
             problems.append(f"env.{key}: path does not exist: {shorten(path)}")
     if e.colors is not None and Path(e.colors).exists():
-        # Here, not at the top: alda.envs brings gymnasium (0.3-0.8 s) to every importer of
-        # alda.config (alda.agents, alda.report, alda.sweep); only this check needs it.
+        # Here, not at the top: alda.config imports no alda.envs (the layering test of
+        # tests/test_harness.py), which would bring gymnasium to every importer of it.
         from alda.envs.colors import presets_for
 
         for suite in sorted(used & {"color_easy", "color_hard"}):
