@@ -48,6 +48,8 @@ from pathlib import Path
 from typing import Any
 
 from alda.errors import AldaError, quoted, shorten
+from alda.report import command as report_command
+from alda.run.checkpoints import handling_stop_signals
 from alda.run.lease import Lease, LeaseWriteError, describe_holder
 from alda.sweep.execution import DISK_FULL, describe_disk, execute_run, stop_file
 from alda.sweep.root import check_root, config_mismatch, describe_mismatch, run_state
@@ -273,8 +275,6 @@ class _Driver:
     def stopping_on_signals(self) -> Iterator[None]:
         """While inside: the first SIGTERM or SIGINT asks the runs to stop (`stop`), a
         second one stops at once (KeyboardInterrupt; Ray's shutdown ends the workers)."""
-        from alda.run.checkpoints import handling_stop_signals
-
         def on_signal(signum: int, _frame: Any) -> None:
             if self.stopping:
                 raise KeyboardInterrupt
@@ -482,10 +482,8 @@ class _Driver:
 def _sweep_report(root: Path, done: list[Path]) -> str:
     """Write ROOT/report over the done runs and print where; returns what the summary line
     adds (how many runs the report holds, or that there is none)."""
-    from alda.report.command import report as write_report
-
     try:
-        result = write_report([str(p) for p in done], root / "report")
+        result = report_command.report([str(p) for p in done], root / "report")
     except AldaError as exc:
         print(f"\nno report: {exc}")
         return ", no report"

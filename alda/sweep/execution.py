@@ -24,9 +24,13 @@ from pathlib import Path
 from typing import Any
 
 from alda.agents import import_agent_modules
+from alda.config import to_dict
 from alda.errors import AldaError
+from alda.perf.runtime import tune_allocator
 from alda.run.directory import COMMAND_ENV, RUN_LOCK
 from alda.run.lease import Lease, LeaseWriteError
+from alda.run.loop import Trainer, make_config, resume_config
+from alda.run.summary import finish_run
 from alda.sweep.root import config_mismatch, run_state
 from alda.sweep.spec import as_written
 
@@ -67,11 +71,6 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     disk is full: the driver stops the sweep); raises when training fails (the driver
     retries)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from alda.config import to_dict
-    from alda.perf.runtime import tune_allocator
-    from alda.run.loop import Trainer, make_config, resume_config
-    from alda.run.summary import finish_run
-
     tune_allocator()
     import_agent_modules(spec.get("imports", []))  # this worker may be on another node
     root_dir, name = Path(root), spec["name"]

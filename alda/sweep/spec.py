@@ -25,9 +25,11 @@ from typing import Any
 import yaml
 
 from alda.agents import import_agent_modules
-from alda.config import MAX_STEPS, dump_yaml, load_yaml, yaml_problem
+from alda.config import MAX_STEPS, dump_yaml, load_yaml, to_dict, yaml_problem
+from alda.envs.dmc import parse_task
 from alda.errors import AldaError, quoted, shorten
 from alda.run.directory import flatten
+from alda.run.loop import make_config
 
 SWEEP_KEYS = ("name", "preset", "tasks", "agents", "seeds", "grid", "settings",
               "agent_settings", "resources", "budget", "max_retries", "imports")
@@ -365,10 +367,6 @@ def _validate_runs(runs: list[RunSpec],
                    labels: dict[str, str] | None = None) -> None:
     """Build each run's config as `execute_run` will (kept in `RunSpec.config`), check its
     task, and refuse two grid points of one config or of one directory name."""
-    from alda.config import to_dict
-    from alda.envs.dmc import parse_task
-    from alda.run.loop import make_config
-
     points = points or [{} for _ in runs]
     tasks = set()
     seen: dict[str, int] = {}
