@@ -20,8 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from alda.agents import ensure_registered, make, worker_imports
 from alda.agents.base import Agent, reset_episode
 from alda.config import EnvConfig
+from alda.envs import make_env
 from alda.errors import AldaError
 from alda.run.logs import CSVLog
 
@@ -49,8 +51,6 @@ class SuiteResult:
 
 
 def make_suite_env(env_cfg: EnvConfig, suite: str, seed: int):
-    from alda.envs import make_env
-
     return make_env(env_cfg.task, suite=suite, seed=seed, image_size=env_cfg.image_size,
                     frame_stack=env_cfg.frame_stack, action_repeat=env_cfg.action_repeat,
                     colors=env_cfg.colors, videos=env_cfg.videos, intensity=env_cfg.intensity,
@@ -213,8 +213,6 @@ class Evaluator:
         if self.pool is None:
             self.pool = ProcessPoolExecutor(self.workers,
                                             mp_context=multiprocessing.get_context("spawn"))
-        from alda.agents import worker_imports
-
         weights = {k: v.detach().cpu() for k, v in agent.state_dict().items()}
         # The worker imports what this process imported at the user's request (--import)
         # and the agent class's own module, never a module read from a checkpoint.
@@ -253,8 +251,6 @@ def _worker_episodes(spec: tuple, env_cfg: dict[str, Any], suite: str, episodes:
     """Runs in a worker process: rebuild the agent from its weights and run episodes
     first .. first + episodes - 1 of one suite."""
     import torch
-
-    from alda.agents import ensure_registered, make
 
     torch.set_num_threads(1)
     name, modules, obs_shape, action_dim, agent_cfg, speed, weights = spec

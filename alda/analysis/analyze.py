@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from alda.agents import AGENTS
 from alda.agents.base import (
     Agent,
     DecodesLatents,
@@ -36,9 +37,12 @@ from alda.agents.base import (
     lacks,
     reset_episode,
 )
-from alda.analysis.disentanglement import METRICS
+from alda.agents.sac import SAC
+from alda.analysis import figures
+from alda.analysis.disentanglement import METRICS, evaluate, physical_factors
 from alda.errors import AldaError
 from alda.latent import AssociativeLatent
+from alda.report.curves import pyplot
 
 
 def has_latents(agent: Agent) -> bool:
@@ -56,15 +60,11 @@ def has_decoder(agent: Agent) -> bool:
 
 def has_critic(agent: Agent) -> bool:
     """The critic diagnostics read SAC's clipped double-Q critic."""
-    from alda.agents.sac import SAC
-
     return isinstance(agent, SAC)
 
 
 def _require_latents(agent: Agent) -> None:
     if not has_latents(agent):
-        from alda.agents import AGENTS
-
         with_latents = sorted(n for n, c in AGENTS.items() if issubclass(c, FrameLatents))
         raise AldaError(f"alda analyze reads an agent's latents, and "
                         f"{lacks(agent, FrameLatents)} (alda.agents.base.FrameLatents); "
@@ -417,8 +417,6 @@ def _reconstructions(agent: Agent, data: dict[str, Any], read: str, title: str, 
                      summary: dict[str, Any]) -> list[str]:
     """reconstructions.png (8 frames beside what their latents decode to) and the PSNR of
     every frame's reconstruction (`psnr_db`)."""
-    from alda.analysis import figures
-
     idx = np.linspace(0, len(data["images"]) - 1, 8).astype(int)
     decoded = decode(agent, data[read])  # once: the figure shows 8 of them
     figures.reconstructions(data["images"][idx], decoded[idx],
@@ -433,8 +431,6 @@ def _state_correlation(data: dict[str, Any], read: str, title: str, out: Path,
                        summary: dict[str, Any]) -> list[str]:
     """state_correlation.csv/.png: the Pearson correlation of each latent with each state
     variable; adds each latent's largest |correlation| and the encoder's output range."""
-    from alda.analysis import figures
-
     names, s = data["state_names"], data["states"]
     zc, sc = data[read] - data[read].mean(0), s - s.mean(0)
     denom = np.outer(np.sqrt((zc**2).sum(0)), np.sqrt((sc**2).sum(0))) + 1e-12
@@ -493,8 +489,6 @@ def _state_probe_part(data: dict[str, Any], out: Path, summary: dict[str, Any]) 
 def _trajectories(env: Any, data: dict[str, Any], read: str, title: str,
                   out: Path) -> list[str]:
     """latent_trajectories.png: the latents beside the state over the first episode."""
-    from alda.analysis import figures
-
     first = data["episodes"] == 0
     repeat = int(getattr(getattr(env, "unwrapped", env), "action_repeat", 1))
     figures.trajectories(data[read][first], data["states"][first], data["state_names"],
@@ -525,9 +519,6 @@ def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.n
     """MIG, DCI and SAP of each suite's latents against the physical factors of the
     frames they show (one per degree of freedom, alda.analysis.disentanglement.physical_factors),
     for the encoder's output and, where there is one, the latent model's."""
-    from alda.analysis import figures
-    from alda.analysis.disentanglement import evaluate, physical_factors
-
     factor_names, factors = physical_factors(names, states, episodes)
     kinds = [("encoder_output", "z")] + ([("latent_model", "z_d")] if read == "z_d" else [])
     rows, per_suite = [], {}
@@ -565,8 +556,6 @@ def _disentanglement_parts(views: dict[str, dict[str, np.ndarray]], states: np.n
 def _association_parts(agent: Agent, data: dict[str, Any], views: dict[str, dict], suite: str,
                        at: str, out: Path, summary: dict[str, Any]) -> list[str]:
     """Codebook usage, traversals and the association at work in each suite."""
-    from alda.analysis import figures
-
     files = []
     codebook = agent.latent_model().codebook.detach().float().cpu().numpy()
     n_lat, n_val = codebook.shape
@@ -626,8 +615,6 @@ def _critic_figures(agent: Agent, data: dict[str, np.ndarray], out: Path,
                     summary: dict[str, Any], title: str) -> list[str]:
     """The critic: its values against the returns that followed, and over an action
     sweep (q_values.csv/png); adds its numbers to `summary`."""
-    from alda.report.curves import pyplot
-
     plt = pyplot()
 
     critic = critic_diagnostics(agent, data)

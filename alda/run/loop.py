@@ -44,7 +44,7 @@ from alda.agents.base import (
     pretrain_update,
     reset_episode,
 )
-from alda.config import Config, note, replay_capacity
+from alda.config import Config, note, replay_capacity, validate
 from alda.config import make_config as _make_config
 from alda.envs import SUITES
 from alda.errors import AldaError
@@ -95,8 +95,6 @@ def make_replay(cfg: Config, obs_shape: tuple[int, ...], action_dim: int) -> Rep
 
 def resume_config(run_dir: Path, overrides: list[str] | None = None) -> Config:
     """The run's own config with the overrides a resume allows (alda/run/directory.py)."""
-    from alda.config import validate
-
     return config_from_run(run_dir, overrides, validate=lambda c: validate(c, SUITES))
 
 

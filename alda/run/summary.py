@@ -10,7 +10,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from alda.agents.base import Agent
+from alda.agents.base import Agent, FrameLatents, lacks
+from alda.analysis.analyze import analyze, has_latents
 from alda.config import Config
 from alda.evaluate import Evaluator, eval_seed, summarize, summary_table
 from alda.report.curves import plot_curves
@@ -21,9 +22,6 @@ def analyze_last_step(agent: Agent, env: Any, evaluator: Evaluator, cfg: Config,
                       run_dir: Path, step: int, quiet: bool) -> list[str]:
     """What `alda analyze` writes, for the agent as the run ends, into analysis/:
     on the training suite, with the evaluation suites as the shifted views."""
-    from alda.agents.base import FrameLatents, lacks
-    from alda.analysis.analyze import analyze, has_latents
-
     if not has_latents(agent):
         if not quiet:
             print(f"analysis skipped: {lacks(agent, FrameLatents)}")
