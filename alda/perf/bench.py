@@ -18,11 +18,14 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from alda.agents import agent_class, make, set_batch_size, worker_imports
+from alda.agents import agent_class, ensure_registered, make, set_batch_size, worker_imports
 from alda.agents.sac_alda import SeparatePassesALDA
-from alda.config import SpeedConfig, build_dataclass
+from alda.config import SpeedConfig, build_dataclass, parse_overrides
+from alda.envs import make_env
+from alda.errors import AldaError
 from alda.networks import conv_layers, run_in_channels_last
-from alda.perf.runtime import cpu_model
+from alda.perf.fastpath import resolve_precision
+from alda.perf.runtime import allocator_state, cpu_model, tune_allocator
 from alda.replay import ReplayBuffer
 
 OBS = (9, 64, 64)
@@ -81,8 +84,6 @@ def sequence_shape(agent_name: str) -> tuple[int, int] | None:
 def bf16_timed(bf16: str, device: torch.device) -> tuple[bool, str]:
     """Whether to time bf16 (`--bf16 auto|on|off`; auto: only where the hardware computes
     it natively, as speed.precision=auto decides), and why."""
-    from alda.perf.fastpath import resolve_precision
-
     if bf16 in ("on", "off"):
         return bf16 == "on", f"--bf16 {bf16}"
     precision, why = resolve_precision("auto", device)
@@ -168,9 +169,6 @@ def _child_main(conn: Any, cfg: dict[str, Any], batches: list, action_dim: int,
     pair of updates on the parent's batches whenever the parent asks, so it is
     interleaved with the others while the parent waits. `agent_modules`: what the parent
     imported to know the agent (alda.agents.worker_imports)."""
-    from alda.agents import ensure_registered
-    from alda.perf.runtime import allocator_state
-
     ensure_registered(agent_name, agent_modules)
     dev = torch.device(device)
     agent, gflop = _prepare(cfg, batches, action_dim, dev, agent_name)
@@ -340,8 +338,6 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
               speed_config: dict[str, Any] | None = None) -> dict[str, Any]:
     """Data collection (sampled actions) on train and evaluation (mean action) per suite:
     agent steps/s including the agent's forward pass; episodes/s from the episode length."""
-    from alda.envs import make_env
-
     out: dict[str, Any] = {}
     for suite in suites:
         env = make_env(task, suite, seed=0)
@@ -386,9 +382,6 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     """`alda bench`'s measurements. `only`: time just these variants (e.g. fp32, bf16,
     bf16_compile_default), without the release-like and default-allocator baselines,
     and skip the environment timing (scripts/bench_agents.py's table)."""
-    from alda.errors import AldaError
-    from alda.perf.runtime import allocator_state, tune_allocator
-
     if tune and agent_name != "alda":
         raise AldaError("--tune-layers tunes ALDA's encoder/decoder layers; drop it for "
                         f"agent {agent_name!r}")
@@ -495,9 +488,6 @@ def format_table(r: dict[str, Any]) -> str:
 
 def agent_overrides(agent_name: str, items: list[str]) -> dict[str, Any]:
     """`agent.KEY=VALUE` items, checked against the agent's config (one clear error)."""
-    from alda.config import build_dataclass, parse_overrides
-    from alda.errors import AldaError
-
     keys = [f.name for f in dataclasses.fields(agent_class(agent_name).config_class)]
     out: dict[str, Any] = {}
     for key, value in parse_overrides(items, keys):
