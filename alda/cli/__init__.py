@@ -15,7 +15,13 @@ import sys
 import time
 from pathlib import Path
 
+from alda.cli.envs import add_envs_parser
 from alda.errors import AldaError
+from alda.perf import runtime
+
+# Each command's function (and main(), for --import) imports the alda modules it uses when it
+# runs, not here: `alda --help` and each command then load only what that command needs (no
+# training loop for `alda report`, no agents for `alda --help`).
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -430,8 +436,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep_parser(sub)
     _add_bench_parser(sub)
 
-    from alda.cli.envs import add_envs_parser
-
     add_envs_parser(sub)
     return parser
 
@@ -452,10 +456,8 @@ def main(argv: list[str] | None = None) -> int:
         args.overrides = [*args.overrides, *extra]
     elif extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    from alda.perf.runtime import tune_allocator
-
     try:
-        tune_allocator()  # keeps freed activations in the process (see alda/perf/runtime.py)
+        runtime.tune_allocator()  # keeps freed activations in the process (alda/perf/runtime.py)
         if getattr(args, "imports", None):
             from alda.agents import import_agent_modules
 

@@ -6,12 +6,11 @@ import argparse
 import json
 import logging
 
+from alda.envs.suites import SUITES, check_suite
 from alda.errors import AldaError
 
 
 def _suite_list(text: str) -> list[str]:
-    from alda.envs.suites import check_suite
-
     suites = [s.strip() for s in text.split(",") if s.strip()]
     if not suites:
         raise AldaError("--suites is empty: give a comma-separated list of suites")
@@ -45,8 +44,6 @@ def _bench(args: argparse.Namespace) -> int:
 
 def add_envs_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``envs`` (with ``show`` and ``bench``) to the top-level ``alda`` parser."""
-    from alda.envs.suites import SUITES
-
     envs = subparsers.add_parser("envs", help="pixel environments and evaluation suites")
     sub = envs.add_subparsers(dest="envs_command", required=True)
 
