@@ -50,14 +50,19 @@ def alda(*args: str) -> None:
     subprocess.run(cmd, check=True)
 
 
+def run_agent_class(run: Path) -> type:
+    """The agent class of a run directory's config.yaml."""
+    from alda.agents import agent_class
+
+    return agent_class(yaml.safe_load((run / "config.yaml").read_text())["agent_name"])
+
+
 def no_latent(run: Path) -> str | None:
     """Why `alda analyze` cannot read the run's agent (it has no per-frame latent, as
     RePo), or None."""
-    from alda.agents import agent_class
     from alda.agents.base import FrameLatents, lacks
 
-    cls = agent_class(yaml.safe_load((run / "config.yaml").read_text())["agent_name"])
-    return lacks(cls, FrameLatents)
+    return lacks(run_agent_class(run), FrameLatents)
 
 
 def final_checkpoint(run: Path) -> Path:
@@ -139,10 +144,7 @@ def reads_frames(run: Path) -> bool:
     """Whether the run's agent reads pixels: a state-based control (SAC or RePo on the
     task's state vector) kept in a results folder is a check of the harness, not an agent
     of the comparison, so the report leaves it out."""
-    from alda.agents import agent_class
-
-    cls = agent_class(yaml.safe_load((run / "config.yaml").read_text())["agent_name"])
-    return getattr(cls, "observation", "pixels") != "state"
+    return run_agent_class(run).observation != "state"
 
 
 def official_table(out: Path) -> None:

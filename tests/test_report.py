@@ -27,13 +27,14 @@ T975 = {1: 12.7062047, 2: 4.3026527, 3: 3.1824463}
 
 
 def make_run(root: Path, name: str, finals: dict[str, float], task="cartpole-balance",
-             agent="alda", seed=1, steps=(0, 1000, 2000), beta=100) -> Path:
+             agent="alda", seed=1, steps=(0, 1000, 2000), beta=100,
+             agent_settings: dict | None = None) -> Path:
     """A run directory with config.yaml and eval.csv whose last evaluation per suite is
-    `finals[suite]` (earlier ones lower, linearly)."""
+    `finals[suite]` (earlier ones lower, linearly); `agent_settings` join its agent section."""
     run = root / name
     run.mkdir(parents=True)
     config = {"agent_name": agent, "env": {"task": task, "action_repeat": 8},
-              "train": {"seed": seed}, "agent": {"beta": beta}}
+              "train": {"seed": seed}, "agent": {"beta": beta, **(agent_settings or {})}}
     (run / "config.yaml").write_text(yaml.safe_dump(config))
     with open(run / "eval.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -355,23 +356,19 @@ def test_bad_input_is_one_clear_error_each(tmp_path, capsys):
 
 def test_svea_and_darla_runs_are_named_by_their_variant_and_unknown_agents_by_name(tmp_path):
     # The paper's SVEA row is the Places365 overlay: a conv run must not pass for it.
-    runs = [make_run(tmp_path, f"s{seed}", {"train": 500.0}, agent="svea", seed=seed)
-            for seed in (1, 2)]
-    config = yaml.safe_load((runs[0] / "config.yaml").read_text())
-    config["agent"] = {"augmentation": "conv"}
-    (runs[0] / "config.yaml").write_text(yaml.safe_dump(config))
-    assert load_run(runs[0]).agent == "svea (conv)"
-    assert load_run(runs[1]).agent == "svea (overlay)"  # the config's default
+    conv = make_run(tmp_path, "s1", {"train": 500.0}, agent="svea",
+                    agent_settings={"augmentation": "conv"})
+    assert load_run(conv).agent == "svea (conv)"
+    default = make_run(tmp_path, "s2", {"train": 500.0}, agent="svea", seed=2)
+    assert load_run(default).agent == "svea (overlay)"  # the config's default
     assert load_run(make_run(tmp_path, "a", {"train": 1.0})).agent == "alda"
     # DARLA's pixel-target runs (every config from before the DAE target has no key) are
     # not DARLA's own beta-VAE_DAE.
-    darla = [make_run(tmp_path, f"d{seed}", {"train": 1.0}, agent="darla", seed=seed)
-             for seed in (1, 2)]
-    config = yaml.safe_load((darla[1] / "config.yaml").read_text())
-    config["agent"] = {"reconstruction": "dae"}
-    (darla[1] / "config.yaml").write_text(yaml.safe_dump(config))
-    assert load_run(darla[0]).agent == "darla (pixel target)"
-    assert load_run(darla[1]).agent == "darla"
+    pixel = make_run(tmp_path, "d1", {"train": 1.0}, agent="darla")
+    assert load_run(pixel).agent == "darla (pixel target)"
+    dae = make_run(tmp_path, "d2", {"train": 1.0}, agent="darla", seed=2,
+                   agent_settings={"reconstruction": "dae"})
+    assert load_run(dae).agent == "darla"
     assert load_run(make_run(tmp_path, "x", {"train": 1.0}, agent="someones_ppo")).agent \
         == "someones_ppo"
 

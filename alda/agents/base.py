@@ -44,6 +44,9 @@ class Agent(nn.Module, abc.ABC):
     # Attribute paths of the conv stacks `self.fast` runs (e.g. ("encoder", "decoder")):
     # what the speed section applies to. An agent without any takes fp32 eager only.
     conv_stacks: ClassVar[tuple[str, ...]] = ()
+    # What the agent reads from the environment (env.observation): "pixels", or "state"
+    # for the state-based controls (sac_state, repo_state) on the task's state vector.
+    observation: ClassVar[str] = "pixels"
     # What `update` draws from the replay: "transitions" (the run's train.batch_size of
     # them, a protocol setting the same for every agent, which `make(..., batch_size=)`
     # hands to the agent as `self.batch_size`) or "sequences" (an agent's own batch of
@@ -212,7 +215,7 @@ def lacks(agent: Agent | type[Agent], capability: type) -> str | None:
     cls = agent if isinstance(agent, type) else type(agent)
     if issubclass(cls, capability):
         return None
-    if getattr(cls, "observation", "pixels") == "state":  # the state-based controls
+    if cls.observation == "state":  # the state-based controls
         return (f"{cls.name} reads the task's state vector, not frames: it "
                 f"{ANALYSIS_PARTS[capability]}")
     return f"{cls.name} {ANALYSIS_PARTS[capability]}"

@@ -77,7 +77,7 @@ def make_config(preset: str | None = "cpu", overrides: list[str] | None = None) 
 def check_observation(cfg: Config) -> None:
     """The agent reads what the environment gives: an agent says which observation it
     reads (its class's `observation`, pixels unless it says otherwise)."""
-    reads = getattr(agent_class(cfg.agent_name), "observation", "pixels")
+    reads = agent_class(cfg.agent_name).observation
     if reads != cfg.env.observation:
         raise AldaError(f"agent {cfg.agent_name} reads env.observation={reads}, and this "
                         f"config has env.observation={cfg.env.observation}; set "
