@@ -664,3 +664,31 @@ def test_a_stopped_smoke_sweep_checkpoints_its_runs_and_resumes_them(tmp_path, h
         with open(root / n / "train.csv", newline="") as f:
             steps = [int(r["step"]) for r in csv.DictReader(f)]
         assert steps == sorted(set(steps)) and steps[-1] == 120
+
+
+def test_a_submitted_run_is_queued_until_its_worker_holds_its_lease(tmp_path):
+    # Ray holds a task that finds no free CPU; the table said "13 running" of a sweep
+    # whose two cores ran two runs. Running means the run's lease is held.
+    from alda.sweep import driver as sweep_module
+
+    sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 2, 3]")))
+    root = tmp_path / "root"
+    ray = _HeldRay()
+    driver = sweep_module._Driver(ray, root, sweep)
+    driver.task = type("Task", (), {"remote": staticmethod(ray.remote_call)})()
+    one, two, three = (s.name for s in sweep.runs)
+    driver.start()
+    assert {s.state for s in driver.status.values()} == {"queued"}
+    assert not driver.note_started()
+
+    (root / ".leases").mkdir(parents=True, exist_ok=True)
+    lease = Lease.acquire(root / ".leases" / f"{two}.json")  # its worker has started it
+    try:
+        assert driver.note_started()
+        assert {n: s.state for n, s in driver.status.items()} == {
+            one: "queued", two: "running", three: "queued"}
+        table = sweep_module.progress_table(root, sweep, driver.status)
+        assert table.splitlines()[0] == "sweep sweep: 2 queued, 1 running"
+        assert not driver.note_started()  # nothing new
+    finally:
+        lease.release()

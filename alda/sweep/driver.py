@@ -321,7 +321,9 @@ class _Driver:
         with contextlib.suppress(FileNotFoundError):  # an earlier driver's stop request
             stop_file(self.root, name).unlink()
         self.status[name].attempts += 1
-        self.status[name].state = "running"
+        # queued until its worker holds the run's lease: Ray keeps a task that finds no
+        # free CPU waiting, and a table that called it running would overstate the sweep
+        self.status[name].state = "queued"
         spec = self.specs[name]
         self.futures[self.task.remote(str(self.root), {
             "name": name, "preset": spec.preset, "overrides": spec.overrides,
@@ -366,6 +368,7 @@ class _Driver:
     def wait_all(self, refresh_s: float) -> None:
         """Handle each finished task and each run due for another look until none is left,
         printing the progress table as it goes."""
+        self.note_started()
         print(progress_table(self.root, self.sweep, self.status), flush=True)
         last_print = time.time()
         while self.futures or self.retry_at:
@@ -381,9 +384,21 @@ class _Driver:
                 self.finished(ref)
                 changed = True
             changed = self.look_again() or changed
+            changed = self.note_started() or changed
             if changed or time.time() - last_print >= refresh_s:
                 print(progress_table(self.root, self.sweep, self.status), flush=True)
                 last_print = time.time()
+
+    def note_started(self) -> bool:
+        """Each queued task whose run's lease is now held (its worker has started it):
+        running. True when any was."""
+        changed = False
+        for name in self.futures.values():
+            st = self.status[name]
+            if st.state == "queued" and Lease.holder(
+                    self.root / ".leases" / f"{name}.json") is not None:
+                st.state, changed = "running", True
+        return changed
 
     def finished(self, ref: Any) -> None:
         """A task's end: done, a mismatch, busy (look again later) or stopped (resume)."""
