@@ -177,7 +177,8 @@ FIXTURE = Path(__file__).parent / "data" / "preset_configs.json"
 DEAD = {"qlae": ("beta",), "sac_ae": ("embedding_size",)}
 # Presets added since, and the key they brought: the state-based controls (issue 61), whose
 # env.observation every earlier preset resolves to pixels.
-ADDED = ("state_repo_control", "state_sac_ball_in_cup_catch_cpu", "state_sac_control")
+ADDED = ("state_repo_control", "state_repo_control_ar2", "state_repo_control_ar8",
+         "state_sac_ball_in_cup_catch_cpu", "state_sac_control")
 
 
 def test_every_preset_of_before_composition_resolves_exactly_as_it_did():

@@ -87,11 +87,22 @@ def test_a_state_run_takes_the_train_suite_and_the_agents_observation_only():
     # The presets of the two controls and the ball_in_cup one.
     for preset, agent, task in (("state_sac_control", "sac_state", "cartpole-balance"),
                                 ("state_repo_control", "repo_state", "cartpole-balance"),
+                                ("state_repo_control_ar2", "repo_state", "cartpole-balance"),
+                                ("state_repo_control_ar8", "repo_state", "cartpole-balance"),
                                 ("state_sac_ball_in_cup_catch_cpu", "sac_state",
                                  "ball_in_cup-catch")):
         cfg = make_config(preset)
         assert (cfg.agent_name, cfg.env.task, cfg.env.observation, cfg.train.eval_suites) \
             == (agent, task, "state", ["train"])
+    # RePo's time-scale pair (issue 59): the same simulator steps of budget, prefill,
+    # updates and evaluation; only the action repeat differs.
+    pair = [make_config(p) for p in ("state_repo_control_ar2", "state_repo_control_ar8")]
+    in_simulator_steps = [
+        (c.train.steps * c.env.action_repeat, c.train.seed_steps * c.env.action_repeat,
+         c.agent.train_every * c.env.action_repeat, c.agent.train_steps,
+         c.train.eval_every * c.env.action_repeat) for c in pair]
+    assert in_simulator_steps == [(128_000, 8_000, 1_000, 100, 16_000)] * 2
+    assert [c.env.action_repeat for c in pair] == [2, 8]
 
 
 # ------------------------------------------------------------------------ the replay
