@@ -11,6 +11,7 @@ from test_train import TINY, rows, stop_after_update
 
 from alda.agents import make
 from alda.agents.darla import DARLAConfig, beta_vae_loss, kl_to_standard_normal
+from alda.config import build_dataclass
 from alda.errors import AldaError
 from alda.replay import ReplayBuffer
 from alda.run.loop import Trainer, make_config
@@ -228,6 +229,38 @@ def test_the_agents_dae_target_is_the_l2_between_j_of_frame_and_of_its_reconstru
     assert m["reconstruction"].item() == pytest.approx(l2.item(), rel=1e-5)
     assert m["kl"].item() == pytest.approx(kl.item(), rel=1e-5)
     assert loss.item() == pytest.approx(l2.item() + 2.0 * kl.item(), rel=1e-5)
+
+
+@pytest.mark.parametrize("layer, shape", [("conv1", (32, 16, 16)), ("conv3", (64, 4, 4)),
+                                          ("conv4", (64, 2, 2))])
+def test_j_at_a_convolution_is_that_layers_relu_map_flattened(layer, shape):
+    # dae_features=convk: J(x) is the encoder's output after its k-th convolution and ReLU
+    # (32x32 frames: each stride-2 convolution halves the side), by hand from its layers.
+    torch.manual_seed(0)
+    agent = _dae_agent(beta=0.5, dae_features=layer)
+    x = torch.rand(3, 3, 32, 32)
+    convs = [m for m in agent.dae.encoder if isinstance(m, torch.nn.Conv2d)]
+    with torch.no_grad():
+        h = x
+        for conv in convs[:int(layer[-1])]:
+            h = torch.relu(conv(h))
+    j = agent.representation.dae_j(x)
+    assert h.shape[1:] == shape and torch.allclose(j, h.flatten(1), atol=1e-6)
+    # the loss is the squared L2 in that map, and J adds no weights to the checkpoint
+    torch.manual_seed(1)
+    loss, m = agent.representation.vae_loss(x)
+    torch.manual_seed(1)
+    with torch.no_grad():
+        mu, logvar = agent.vae.encoder(x).chunk(2, dim=-1)
+        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
+        j_hat = agent.representation.dae_j(torch.sigmoid(agent.vae.decoder(z)))
+    assert m["reconstruction"].item() == pytest.approx(
+        ((j - j_hat) ** 2).sum(-1).mean().item(), rel=1e-5)
+    assert sorted(agent.state_dict()) == sorted(_dae_agent().state_dict())
+    with pytest.raises(AldaError, match=r"agent.dae_features: expected 'code' \| 'conv1'.*"
+                                        r"got 'conv5'"):
+        build_dataclass(DARLAConfig, {"reconstruction": "dae", "dae_features": "conv5"},
+                        prefix="agent")
 
 
 def test_the_beta_vae_loss_trains_the_beta_vae_through_the_frozen_dae_never_the_dae():

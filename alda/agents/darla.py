@@ -8,7 +8,8 @@ denoising autoencoder (masking noise; alda/agents/darla_dae.py) for `dae_updates
 updates, then, with the DAE frozen, the beta-VAE for `vae_updates`: the squared L2
 distance between the DAE's code J(x) of the frame and J(x_hat) of the beta-VAE's
 reconstruction, plus beta times the KL divergence of the posterior N(mu, sigma) from
-N(0, I). J is the DAE's bottleneck (darla_dae.py says why). With `reconstruction:
+N(0, I). J is the DAE's bottleneck or a convolution's map (`dae_features`; darla_dae.py
+says why). With `reconstruction:
 pixel`, the beta-VAE alone with a Bernoulli pixel likelihood (the beta-VAE paper's
 loss), what every DARLA run before the DAE target was (an old config, without the key,
 reads as `pixel`: the dataclass default stays `pixel`; the presets set `dae`).
@@ -125,6 +126,9 @@ class DARLAConfig(SACConfig):
         "config written before the key existed keeps meaning what it ran)")
     dae_bottleneck: int = option(100, "units of the DAE's code, J (as recalled from "
                                  "DARLA's appendix, not checked against it)")
+    dae_features: Literal["code", "conv1", "conv2", "conv3", "conv4"] = option(
+        "code", "the DAE layer J the beta-VAE_DAE's distance is measured in: code (the "
+        "bottleneck) or the map after the k-th convolution (alda/agents/darla_dae.py)")
     dae_mask: float = option(0.5, "masking noise: the fraction of each frame's pixels the "
                              "DAE sees set to 0 (this project's choice)")
     dae_lr: float = option(1e-3, "Adam learning rate of the DAE (scripts/"
@@ -195,6 +199,8 @@ class DARLARepresentation(Representation):
         self.dae: DenoisingAutoencoder | None = None
         if c.reconstruction == "dae" and not c.vae_from:
             self.dae = DenoisingAutoencoder(self.obs_shape[-1], c.dae_bottleneck, c.vae_hidden)
+            # J: the DAE's own layers, not a submodule (its weights are saved as the DAE's)
+            object.__setattr__(self, "dae_j", self.dae.features(c.dae_features))
             self.dae_optimizer = fused_optimizer(torch.optim.Adam, self.dae.parameters(),
                                                  lr=c.dae_lr)
 
@@ -232,8 +238,8 @@ class DARLARepresentation(Representation):
             return beta_vae_loss(x, logits, mu, logvar, self.config.beta)
         with frozen(self.dae):
             with torch.no_grad():
-                target = self.fast.run(self.dae.encoder, x)
-            reconstructed = self.fast.run(self.dae.encoder, torch.sigmoid(logits))
+                target = self.fast.run(self.dae_j, x)
+            reconstructed = self.fast.run(self.dae_j, torch.sigmoid(logits))
         return beta_vae_dae_loss(target, reconstructed, mu, logvar, self.config.beta)
 
     def vae_update(self, frames: torch.Tensor) -> dict[str, float]:

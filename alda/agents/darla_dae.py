@@ -12,14 +12,20 @@ DARLA's stage 1 trains two networks in turn on the same random-action frames:
    the posterior from N(0, I):  ||J(x) - J(x_hat)||_2^2 + beta * KL(q(z|x) || p(z)).
 
 J, the layer the distance is measured in: the paper's J is "a stack of DAE layers up to a
-certain layer depth"; here it is the whole DAE encoder, its `bottleneck`-unit code.
-Why the bottleneck: on DMControl's frames the background and the camera do not change
-between frames, so what varies in a code trained to reconstruct them is what moves, the
-bodies. A distance in the code is then a distance between body configurations, whatever
-the number of pixels the bodies cover (the pixel loss weighs a cart and pole by their ~60
-of 4,096 pixels, too little to pay for beta x KL: docs/results/README.md, DARLA section).
-A convolutional layer's map, in contrast, is still local: a cart moved by its own width
-changes it only where the cart was and is, as in pixel space.
+certain layer depth"; `dae_features` picks it (`DAE_FEATURES`): the whole DAE encoder,
+its `bottleneck`-unit code (`code`, the default), or the map after its first, second,
+third or fourth convolution and ReLU (`conv1` .. `conv4`), flattened.
+- Why the code: on DMControl's frames the background and the camera do not change
+  between frames, so what varies in a code trained to reconstruct them is what moves, the
+  bodies. A distance in the code is then a distance between body configurations, whatever
+  the number of pixels the bodies cover (the pixel loss weighs a cart and pole by their
+  ~60 of 4,096 pixels, too little to pay for beta x KL: docs/results/README.md, DARLA
+  section). A convolution's map, in contrast, is still local: a cart moved by its own
+  width changes it only where the cart was and is, as in pixel space.
+- Why a convolution's map nonetheless: a distance in a 100-unit code is met by many
+  frames that look like nothing (the cartpole probe's beta-VAE_DAE matched the code with
+  grey noise), while a map keeps the frame's layout, so a reconstruction that matches it
+  must draw the bodies where they are (scripts/darla_stage1_probe.py compares the two).
 
 The DAE's network is the beta-VAE's (four 4x4 stride-2 convolutions of 32, 32, 64 and 64
 filters and a 256-unit layer, mirrored by its decoder) with a deterministic 100-unit code
@@ -51,9 +57,15 @@ def conv_encoder(image_size: int, out_dim: int, hidden: int) -> nn.Sequential:
         nn.Linear(hidden, out_dim))
 
 
+# Where J may be taken: the code, or after the k-th convolution's ReLU (layer 2k of the
+# encoder's Sequential).
+DAE_FEATURES = ("code", "conv1", "conv2", "conv3", "conv4")
+
+
 class DenoisingAutoencoder(nn.Module):
-    """`encoder`: a frame (3, H, W) in [0, 1] -> its `bottleneck`-unit code, J(x);
-    `decoder`: a code -> the clean frame's Bernoulli logits."""
+    """`encoder`: a frame (3, H, W) in [0, 1] -> its `bottleneck`-unit code;
+    `decoder`: a code -> the clean frame's Bernoulli logits; `features(layer)`: the part
+    of the encoder whose output is J."""
 
     def __init__(self, image_size: int = 64, bottleneck: int = 100, hidden: int = 256):
         super().__init__()
@@ -63,6 +75,18 @@ class DenoisingAutoencoder(nn.Module):
         self.bottleneck = bottleneck
         self.encoder = conv_encoder(image_size, bottleneck, hidden)
         self.decoder = FrameDecoder(image_size // 16, bottleneck, hidden)
+
+    def features(self, layer: str) -> nn.Module:
+        """J as a module of the encoder's own layers (their weights, not copies): the
+        whole encoder for `code`, else its layers up to the `layer`-th convolution's
+        ReLU, then a flatten, so that J(x) is (B, N) at every depth."""
+        if layer not in DAE_FEATURES:
+            raise AldaError(f"agent.dae_features={layer!r}: accepted values are "
+                            + ", ".join(DAE_FEATURES))
+        if layer == "code":
+            return self.encoder
+        depth = 2 * int(layer.removeprefix("conv"))
+        return nn.Sequential(*list(self.encoder)[:depth], nn.Flatten())
 
 
 def mask_pixels(frames: torch.Tensor, fraction: float,
@@ -98,5 +122,5 @@ def beta_vae_dae_loss(target_features: torch.Tensor, reconstruction_features: to
     return loss, {"vae_loss": loss, "reconstruction": reconstruction, "kl": kl}
 
 
-__all__ = ["DenoisingAutoencoder", "beta_vae_dae_loss", "conv_encoder", "dae_loss",
+__all__ = ["DAE_FEATURES", "DenoisingAutoencoder", "beta_vae_dae_loss", "conv_encoder", "dae_loss",
            "mask_pixels"]
