@@ -206,6 +206,14 @@ def main(argv: list[str] | None = None) -> int:
             figures.reconstructions(held_images[idx], (dae_out * 255).round().byte().numpy(),
                                     "DARLA's DAE: held-out frames over its reconstructions "
                                     "(unmasked input)", out / "dae_reconstructions.png")
+            # The beta-VAE_DAE is judged in the DAE's space only, so its own decoded frames
+            # need not look like the scene; what the DAE reads in them is what it learnt.
+            x_hat = agent.decode_latents(mu).float() / 255
+            seen = torch.sigmoid(dae.decoder(dae.encoder(x_hat)))
+            figures.reconstructions(held_images[idx], (seen * 255).round().byte().numpy(),
+                                    "DARLA stage 1: the beta-VAE's reconstructions as its "
+                                    "DAE reads them (DAE decoder of J's code of x_hat)",
+                                    out / "reconstructions_through_dae.png")
 
     last = [r for r in rows if r["phase"] == "vae"][-100:]
     last_dae = [r for r in rows if r["phase"] == "dae"][-100:]
@@ -231,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     print("held-out R^2 | " + " | ".join(names))
     for k, v in results.items():
         print(f"{k} | " + " | ".join(f"{x:.3f}" for x in v))
-    print(f"written: {out}/summary.json, updates.csv, reconstructions.png")
+    print(f"written: {out}/summary.json, updates.csv, reconstructions.png"
+          + (", dae_reconstructions.png, reconstructions_through_dae.png" if dae else ""))
     return 0
 
 

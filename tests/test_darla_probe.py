@@ -28,3 +28,4 @@ def test_the_probe_runs_stage_one_and_scores_the_means_against_the_state(
         assert set(scores) == set(summary["state_names"])
     assert (out / "reconstructions.png").stat().st_size > 0
     assert (out / "dae_reconstructions.png").stat().st_size > 0
+    assert (out / "reconstructions_through_dae.png").stat().st_size > 0
