@@ -25,8 +25,9 @@
 # - darla: stage 1's random-action frames are part of the 16,000 steps, a tenth of them
 #   (1,600) as at paper scale (50,000 of 500,000); its beta-VAE takes 64 passes over
 #   them (agent.vae_updates null: 1,600 updates of 64 frames), the paper-scale preset's
-#   ratio. DARLA reconstructs pixels, not DAE features, and its beta and stage-1 budget
-#   are this project's choices (alda/agents/darla.py).
+#   ratio. The committed DARLA runs reconstruct pixels (`darla (pixel target)`: they
+#   predate the DAE target, which the preset now sets); DARLA with its own stage 1 at a
+#   probed size is sweeps/comparison_cartpole_darla_dae.yaml.
 # - repo: its own batch (50 sequences of 50) and schedule (100 updates every 500 steps);
 #   1,000 prefill steps instead of the release's 5,000, as every agent here.
 name: comparison_cartpole_cpu

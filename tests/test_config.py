@@ -175,6 +175,8 @@ def test_a_preset_may_start_from_another_and_set_only_what_differs(tmp_path):
 FIXTURE = Path(__file__).parent / "data" / "preset_configs.json"
 # Keys dropped since the fixture was written because they did nothing for the agent.
 DEAD = {"qlae": ("beta",), "sac_ae": ("embedding_size",)}
+# Keys added since, with the value that keeps what the preset ran (DARLA's J, issue 59).
+NEW = {"darla": {"dae_features": "code"}}
 # Presets added since, and the key they brought: the state-based controls (issue 61), whose
 # env.observation every earlier preset resolves to pixels.
 ADDED = ("state_repo_control", "state_repo_control_ar2", "state_repo_control_ar8",
@@ -193,6 +195,8 @@ def test_every_preset_of_before_composition_resolves_exactly_as_it_did():
             del expected["agent"][key]
         resolved = to_dict(make_config(name, entry["overrides"]))
         assert resolved["env"].pop("observation") == "pixels"
+        for key, value in NEW.get(expected["agent_name"], {}).items():
+            assert resolved["agent"].pop(key) == value, (name, key)
         # Key order too: config.yaml is written in it.
         assert json.dumps(resolved) == json.dumps(expected), name
 
