@@ -209,19 +209,25 @@ def test_beta_vae_dae_loss_against_a_hand_computation():
     assert loss.item() == pytest.approx(7.0 + 4.0 * kl, rel=1e-6)
 
 
+def reconstruct_by_hand(agent, x: torch.Tensor, seed: int):
+    """mu, logvar and x_hat = sigmoid(decoder(mu + eps sigma)) of the agent's beta-VAE,
+    eps drawn after manual_seed(seed), as the agent's vae_loss draws it."""
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        mu, logvar = agent.vae.encoder(x).chunk(2, dim=-1)
+        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
+        return mu, logvar, torch.sigmoid(agent.vae.decoder(z))
+
+
 def test_the_agents_dae_target_is_the_l2_between_j_of_frame_and_of_its_reconstruction():
     torch.manual_seed(0)
     agent = _dae_agent(beta=2.0)
     x = torch.rand(5, 3, 32, 32)
     torch.manual_seed(1)
     loss, m = agent.representation.vae_loss(x)
-    # By hand, with the same noise: z = mu + eps sigma, x_hat = sigmoid(decoder(z)),
-    # J = the DAE's encoder (its bottleneck code).
-    torch.manual_seed(1)
+    # By hand, with the same noise; J = the DAE's encoder (its bottleneck code).
+    mu, logvar, x_hat = reconstruct_by_hand(agent, x, seed=1)
     with torch.no_grad():
-        mu, logvar = agent.vae.encoder(x).chunk(2, dim=-1)
-        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
-        x_hat = torch.sigmoid(agent.vae.decoder(z))
         j, j_hat = agent.dae.encoder(x), agent.dae.encoder(x_hat)
     assert j.shape == (5, 6)  # J is the code: dae_bottleneck units
     l2 = ((j - j_hat) ** 2).sum(-1).mean()
@@ -249,11 +255,9 @@ def test_j_at_a_convolution_is_that_layers_relu_map_flattened(layer, shape):
     # the loss is the squared L2 in that map, and J adds no weights to the checkpoint
     torch.manual_seed(1)
     loss, m = agent.representation.vae_loss(x)
-    torch.manual_seed(1)
+    _, _, x_hat = reconstruct_by_hand(agent, x, seed=1)
     with torch.no_grad():
-        mu, logvar = agent.vae.encoder(x).chunk(2, dim=-1)
-        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
-        j_hat = agent.representation.dae_j(torch.sigmoid(agent.vae.decoder(z)))
+        j_hat = agent.representation.dae_j(x_hat)
     assert m["reconstruction"].item() == pytest.approx(
         ((j - j_hat) ** 2).sum(-1).mean().item(), rel=1e-5)
     assert sorted(agent.state_dict()) == sorted(_dae_agent().state_dict())

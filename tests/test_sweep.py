@@ -590,14 +590,20 @@ class _HeldRay:
         return result
 
 
-def test_a_stopped_driver_asks_its_runs_to_stop_and_starts_nothing_more(tmp_path, capsys):
+def held_driver(sweep, root: Path):
+    """A sweep driver over `_HeldRay`: (the driver, its stand-in Ray)."""
     from alda.sweep import driver as sweep_module
 
-    sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 2, 3]")))
-    root = tmp_path / "root"
     ray = _HeldRay()
     driver = sweep_module._Driver(ray, root, sweep)
     driver.task = type("Task", (), {"remote": staticmethod(ray.remote_call)})()
+    return driver, ray
+
+
+def test_a_stopped_driver_asks_its_runs_to_stop_and_starts_nothing_more(tmp_path, capsys):
+    sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 2, 3]")))
+    root = tmp_path / "root"
+    driver, ray = held_driver(sweep, root)
     one, two, three = (s.name for s in sweep.runs)
     stale = stop_file(root, one)  # left by an earlier driver killed mid-stop
     stale.parent.mkdir(parents=True)
@@ -673,9 +679,7 @@ def test_a_submitted_run_is_queued_until_its_worker_holds_its_lease(tmp_path):
 
     sweep = load_sweep(write(tmp_path, BASE.replace("[1]", "[1, 2, 3]")))
     root = tmp_path / "root"
-    ray = _HeldRay()
-    driver = sweep_module._Driver(ray, root, sweep)
-    driver.task = type("Task", (), {"remote": staticmethod(ray.remote_call)})()
+    driver, _ = held_driver(sweep, root)
     one, two, three = (s.name for s in sweep.runs)
     driver.start()
     assert {s.state for s in driver.status.values()} == {"queued"}

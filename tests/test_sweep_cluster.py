@@ -529,15 +529,11 @@ def test_a_full_disk_is_told_apart_from_other_failures():
 
 
 def test_a_run_that_finds_the_disk_full_stops_the_sweep_without_retries(tmp_path, capsys):
-    from test_sweep import _HeldRay
-
-    from alda.sweep import driver as sweep_module
+    from test_sweep import held_driver
 
     sweep = _sweep(tmp_path, [1, 2, 3])
     root = tmp_path / "root"
-    ray = _HeldRay()
-    driver = sweep_module._Driver(ray, root, sweep)
-    driver.task = type("Task", (), {"remote": staticmethod(ray.remote_call)})()
+    driver, ray = held_driver(sweep, root)
     one, two, three = (s.name for s in sweep.runs)
     driver.start()
     first, second, third = ray.submitted
