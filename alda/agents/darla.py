@@ -36,7 +36,13 @@ from torch import nn
 from torch.nn import functional as F
 
 from alda.agents.base import frozen, fused_optimizer
-from alda.agents.darla_dae import DenoisingAutoencoder, beta_vae_dae_loss, dae_loss, mask_pixels
+from alda.agents.darla_dae import (
+    DAEFeatures,
+    DenoisingAutoencoder,
+    beta_vae_dae_loss,
+    dae_loss,
+    mask_pixels,
+)
 from alda.agents.sac import (
     SAC,
     Heads,
@@ -126,7 +132,7 @@ class DARLAConfig(SACConfig):
         "config written before the key existed keeps meaning what it ran)")
     dae_bottleneck: int = option(100, "units of the DAE's code, J (as recalled from "
                                  "DARLA's appendix, not checked against it)")
-    dae_features: Literal["code", "conv1", "conv2", "conv3", "conv4"] = option(
+    dae_features: DAEFeatures = option(
         "code", "the DAE layer J the beta-VAE_DAE's distance is measured in: code (the "
         "bottleneck) or the map after the k-th convolution (alda/agents/darla_dae.py)")
     dae_mask: float = option(0.5, "masking noise: the fraction of each frame's pixels the "

@@ -36,6 +36,8 @@ training budget are this project's choices (alda/agents/darla.py's DARLAConfig).
 
 from __future__ import annotations
 
+from typing import Literal, get_args
+
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -58,8 +60,9 @@ def conv_encoder(image_size: int, out_dim: int, hidden: int) -> nn.Sequential:
 
 
 # Where J may be taken: the code, or after the k-th convolution's ReLU (layer 2k of the
-# encoder's Sequential).
-DAE_FEATURES = ("code", "conv1", "conv2", "conv3", "conv4")
+# encoder's Sequential). The type of DARLAConfig.dae_features, so one list is accepted.
+DAEFeatures = Literal["code", "conv1", "conv2", "conv3", "conv4"]
+DAE_FEATURES: tuple[str, ...] = get_args(DAEFeatures)
 
 
 class DenoisingAutoencoder(nn.Module):
@@ -122,5 +125,5 @@ def beta_vae_dae_loss(target_features: torch.Tensor, reconstruction_features: to
     return loss, {"vae_loss": loss, "reconstruction": reconstruction, "kl": kl}
 
 
-__all__ = ["DAE_FEATURES", "DenoisingAutoencoder", "beta_vae_dae_loss", "conv_encoder", "dae_loss",
-           "mask_pixels"]
+__all__ = ["DAE_FEATURES", "DAEFeatures", "DenoisingAutoencoder", "beta_vae_dae_loss",
+           "conv_encoder", "dae_loss", "mask_pixels"]
