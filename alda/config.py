@@ -169,8 +169,8 @@ class SpeedConfig:
     harness applies them to every agent (`Agent.use_speed`): they are not the method's."""
 
     precision: Literal["fp32", "bf16", "auto"] = option(
-        "fp32", "conv stacks' precision (bf16: bfloat16 autocast; auto: bf16 where the CPU "
-        "or GPU computes it natively, else fp32)")
+        "fp32", "conv stacks' precision, RePo's whole update's (bf16: bfloat16 autocast; "
+        "auto: bf16 where the CPU or GPU computes it natively, else fp32)")
     compile: Literal["off", "default", "reduce-overhead"] = option(
         "off", "torch.compile of the conv stacks in updates (reduce-overhead: CUDA graphs)")
     channels_last_layers: list[str] = option([], "conv layers run in NHWC inside the NCHW "

@@ -72,3 +72,22 @@ def test_bf16_is_timed_only_where_native_or_asked(monkeypatch):
                                                        "speed": {"precision": "bf16"}}
     # Every built-in agent's conv stacks run on the fast path: bf16 is timed for each.
     assert variants_for("sac_ae", bf16=True)["bf16"]["speed"] == {"precision": "bf16"}
+
+
+def test_a_state_agent_is_timed_on_the_tasks_state_vector():
+    from alda.perf.bench import bench_observation, variants_for
+
+    assert bench_observation("repo_state", "cartpole-balance") == (5,)
+    assert bench_observation("sac_state", "walker-walk") == (24,)
+    assert bench_observation("sac", "cartpole-balance") == (9, 64, 64)
+    buf = _filled_replay(action_dim=1, n=300, obs_shape=(5,))
+    assert buf.sample(4).obs.shape == (4, 5)
+    out = time_updates({"fp32": {"agent": {"hidden_dim": 16, "embedding_size": 16}}},
+                       batch_size=4, action_dim=1, repeats=1, device=torch.device("cpu"),
+                       buf=buf, agent_name="sac_state", obs_shape=(5,))
+    ms, gflop, _ = out["fp32"]
+    assert ms > 0 and gflop > 0
+    # RePo's whole update takes the precision (its RSSM), so bf16 is timed for it; SAC on
+    # states has neither conv stacks nor an autocast update.
+    assert variants_for("repo_state", bf16=True)["bf16"]["speed"] == {"precision": "bf16"}
+    assert "bf16" not in variants_for("sac_state", bf16=True)

@@ -16,6 +16,7 @@ from test_train import same_agent, stop_after_update
 
 from alda.agents import AGENTS, make
 from alda.cli import main
+from alda.config import SpeedConfig
 from alda.envs import make_env
 from alda.envs.rendering import import_suite
 from alda.errors import AldaError
@@ -24,6 +25,8 @@ from alda.run.loop import Trainer, make_config
 from alda.run.replay_chunks import ReplayStore
 
 STATE_AGENTS = ("sac_state", "repo_state")
+TINY_REPO = {"belief_size": 16, "state_size": 4, "hidden_size": 16, "batch_size": 3,
+             "sequence_length": 6, "horizon": 4}
 
 
 # ------------------------------------------------------------------ the environment
@@ -103,6 +106,7 @@ def test_a_state_run_takes_the_train_suite_and_the_agents_observation_only():
          c.train.eval_every * c.env.action_repeat) for c in pair]
     assert in_simulator_steps == [(128_000, 8_000, 1_000, 100, 16_000)] * 2
     assert [c.env.action_repeat for c in pair] == [2, 8]
+    assert [c.speed.precision for c in pair] == ["auto"] * 2  # bf16 where native
 
 
 # ------------------------------------------------------------------------ the replay
@@ -170,9 +174,7 @@ def test_the_state_agents_read_states_when_acting_and_learning():
     before = sac.encoder.weight.clone()
     assert np.isfinite(list(sac.update(states, 0).values())).all()
     assert not torch.equal(before, sac.encoder.weight)  # the critic trains the layer
-    repo = make("repo_state", (5,), 1, {"belief_size": 16, "state_size": 4,
-                                        "hidden_size": 16, "batch_size": 3,
-                                        "sequence_length": 6, "horizon": 4})
+    repo = make("repo_state", (5,), 1, TINY_REPO)
     assert repo.encoder.fc1.in_features == 5 and \
         repo.rssm.posterior_net[0].in_features == 16 + 1024
     before = repo.encoder.fc1.weight.clone(), repo.actor.net[0].weight.clone()
@@ -182,6 +184,40 @@ def test_the_state_agents_read_states_when_acting_and_learning():
     assert not torch.equal(before[1], repo.actor.net[0].weight)
     assert np.isfinite(metrics["reward_loss"]) and metrics["reward_loss"] > 0
 
+
+def test_bf16_reaches_the_whole_repo_update_and_leaves_its_state_fp32():
+    """speed.precision=bf16 runs RePo's forward passes in bf16 (an update's losses move
+    off fp32's by bf16's rounding, not more), while beliefs, distributions and parameters
+    stay fp32; fp32 is the agent without a speed section, bit for bit; compile is refused."""
+    _, states = filled()
+    seq = states.sample_sequences(3, 6)
+
+    def agent(precision: str | None):
+        torch.manual_seed(0)
+        a = make("repo_state", (5,), 1, TINY_REPO)
+        return a if precision is None else a.use_speed(SpeedConfig(precision=precision))
+
+    def update(a) -> dict[str, float]:
+        torch.manual_seed(1)
+        return a.train_step(seq)
+
+    plain, fp32, bf16 = agent(None), agent("fp32"), agent("bf16")
+    assert bf16.takes_precision() and not bf16.conv_stacks
+    before = bf16.rssm.gru.weight_hh.clone()
+    ref, same, low = update(plain), update(fp32), update(bf16)
+    assert ref == same
+    for k in ("reward_loss", "kl", "actor_loss", "value_loss"):
+        assert low[k] != ref[k] and abs(low[k] - ref[k]) < 0.05 * abs(ref[k]), k
+    assert bf16.rssm.gru.weight_hh.dtype == torch.float32
+    assert not torch.equal(before, bf16.rssm.gru.weight_hh)
+    with bf16.fast.autocast(bf16.device):
+        filt = bf16.model_losses(seq)[2]["filter"]
+    assert filt["belief"].dtype == filt["post"].mean.dtype == filt["prior"].stddev.dtype \
+        == torch.float32
+    assert bf16.act(np.ones(5, np.float32), sample=False).dtype == np.float32
+    with pytest.raises(AldaError, match=r"repo_state runs no conv stack .*speed.compile="
+                                        r"default would do nothing"):
+        make("repo_state", (5,), 1, TINY_REPO).use_speed(SpeedConfig(compile="default"))
 
 def tiny(name: str) -> list[str]:
     """A state run of seconds: 40 agent steps an episode, checkpoints every 20,

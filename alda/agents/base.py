@@ -44,6 +44,10 @@ class Agent(nn.Module, abc.ABC):
     # Attribute paths of the conv stacks `self.fast` runs (e.g. ("encoder", "decoder")):
     # what the speed section applies to. An agent without any takes fp32 eager only.
     conv_stacks: ClassVar[tuple[str, ...]] = ()
+    # True for an agent whose update runs whole in the speed section's precision
+    # (torch.autocast around it, fp32 parameters, losses and distributions): one whose
+    # cost is dense layers rather than conv stacks (RePo's recurrent model).
+    autocast_update: ClassVar[bool] = False
     # What the agent reads from the environment (env.observation): "pixels", or "state"
     # for the state-based controls (sac_state, repo_state) on the task's state vector.
     observation: ClassVar[str] = "pixels"
@@ -82,12 +86,19 @@ class Agent(nn.Module, abc.ABC):
         channels-last to the named conv layers and to their twins in a target stack
         (`encoder_target.convs.0` for `encoder.convs.0`). Same mathematics (tested per
         agent); refused where it cannot apply."""
-        if not self.conv_stacks and (speed.precision == "bf16" or speed.compile != "off"
-                                     or speed.channels_last_layers):
-            raise AldaError(f"agent {self.name} runs no conv stack through the fast path "
-                            "(its class names no conv_stacks): speed.precision=bf16, "
-                            "speed.compile and speed.channels_last_layers do nothing for "
-                            "it; leave them at auto or fp32, off and []")
+        if not self.conv_stacks:
+            inapplicable = [name for name, set_ in (
+                (f"speed.precision={speed.precision}",
+                 speed.precision == "bf16" and not self.autocast_update),
+                (f"speed.compile={speed.compile}", speed.compile != "off"),
+                ("speed.channels_last_layers", bool(speed.channels_last_layers))) if set_]
+            if inapplicable:
+                raise AldaError(f"agent {self.name} runs no conv stack through the fast "
+                                f"path (its class names no conv_stacks): "
+                                f"{', '.join(inapplicable)} would do nothing for it; leave "
+                                "speed.compile off and speed.channels_last_layers empty"
+                                + ("" if self.autocast_update
+                                   else ", speed.precision at auto or fp32"))
         layers = self.conv_layers()
         unknown = [n for n in speed.channels_last_layers if n not in layers]
         if unknown:
@@ -101,6 +112,11 @@ class Agent(nn.Module, abc.ABC):
                 run_in_channels_last(self.get_submodule(twin))
         self.speed, self.fast = speed, FastPath(speed.precision, speed.compile)
         return self
+
+    def takes_precision(self) -> bool:
+        """Whether speed.precision reaches any of the agent's arithmetic: through its
+        conv stacks, or its whole update (`autocast_update`)."""
+        return bool(self.conv_stacks) or self.autocast_update
 
     @property
     def device(self) -> torch.device:

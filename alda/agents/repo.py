@@ -77,12 +77,13 @@ class RSSM(nn.Module):
                                            nn.Linear(hidden, 2 * state))
 
     def _gaussian(self, out: torch.Tensor) -> Normal:
-        mean, std = out.chunk(2, dim=-1)
+        mean, std = out.float().chunk(2, dim=-1)  # fp32 distributions under bf16 autocast
         return Normal(mean, F.softplus(std) + self.min_std)
 
     def next_belief(self, belief: torch.Tensor, state: torch.Tensor,
                     action: torch.Tensor) -> torch.Tensor:
-        return self.gru(F.elu(self.fc_input(torch.cat([state, action], -1))), belief)
+        # fp32 between steps: under bf16 autocast only the products are rounded
+        return self.gru(F.elu(self.fc_input(torch.cat([state, action], -1))), belief).float()
 
     def prior(self, belief: torch.Tensor) -> Normal:
         return self._gaussian(self.prior_net(belief))
@@ -103,7 +104,7 @@ class TanhGaussianActor(nn.Module):
         self.net = mlp(feature, hidden, 2 * action_dim, layers)
 
     def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, std = self.net(feature).chunk(2, dim=-1)
+        mean, std = self.net(feature).float().chunk(2, dim=-1)
         return 5.0 * torch.tanh(mean / 5.0), F.softplus(std) + 0.1
 
     def sample(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -185,6 +186,8 @@ class RePo(Agent):
     config_class = RePoConfig
     config: RePoConfig
     conv_stacks = ("encoder",)
+    # 79% of a state-RePo update is matrix products (RSSM, heads): bf16 reaches them all.
+    autocast_update = True
     samples = "sequences"  # agent.batch_size of them, the release's 50
     # 64px (its unpadded encoder), short sequences, one update a step.
     tiny_settings = ("agent.belief_size=16", "agent.state_size=4", "agent.hidden_size=16",
@@ -258,14 +261,15 @@ class RePo(Agent):
         if self._filter is None or self._filter[0].shape[0] != x.shape[0]:
             self._filter = self.rssm.zeros(x.shape[0], self.action_dim, self.device)
         belief, state, action = self._filter
-        belief = self.rssm.next_belief(belief, state, action)
-        post = self.rssm.posterior(belief, self.embed(x, compiled=False))
-        state = post.rsample() if sample else post.mean
-        feature = torch.cat([belief, state], -1)
-        if sample:
-            action, _ = self.actor.sample(feature)
-        else:
-            action = torch.tanh(self.actor(feature)[0])
+        with self.fast.autocast(self.device):  # the arithmetic of the training filter
+            belief = self.rssm.next_belief(belief, state, action)
+            post = self.rssm.posterior(belief, self.embed(x, compiled=False))
+            state = post.rsample() if sample else post.mean
+            feature = torch.cat([belief, state], -1)
+            if sample:
+                action, _ = self.actor.sample(feature)
+            else:
+                action = torch.tanh(self.actor(feature)[0])
         self._filter = (belief, state, action)
         a = action.cpu().numpy()
         return a[0] if single else a
@@ -313,7 +317,7 @@ class RePo(Agent):
         # frame has one (has_next) and t + 1 is the same episode.
         feature = torch.cat([filt["belief"], filt["state"]], -1)[1:]
         mask = seq.has_next.transpose(0, 1)[:-1].float()
-        predicted = self.reward_model(feature).squeeze(-1)
+        predicted = self.reward_model(feature).float().squeeze(-1)
         reward_loss = (0.5 * (predicted - seq.reward.transpose(0, 1)[:-1]) ** 2 * mask).sum() \
             / mask.sum().clamp(min=1)
         kl_loss, beta_loss = dual_losses(kl, self.log_beta, c.target_kl)
@@ -344,12 +348,12 @@ class RePo(Agent):
         feats, log_probs, _ = self.imagine(belief, state)
         imagined = feats[1:]  # the states the actions led to
         with frozen(self.reward_model, self.value):
-            reward = self.reward_model(imagined).squeeze(-1)
-            value = self.value(imagined).squeeze(-1)
+            reward = self.reward_model(imagined).float().squeeze(-1)
+            value = self.value(imagined).float().squeeze(-1)
         returns = lambda_return(reward[:-1], value[:-1], value[-1], c.discount, c.lam)
         entropy = -log_probs.mean()
         actor_loss = -returns.mean() - c.action_entropy * entropy
-        v = self.value(imagined[:-1].detach()).squeeze(-1)
+        v = self.value(imagined[:-1].detach()).float().squeeze(-1)
         value_loss = 0.5 * F.mse_loss(v, returns.detach())
         return actor_loss, value_loss, {"actor_loss": actor_loss, "value_loss": value_loss,
                                         "imagined_return": returns.mean(),
@@ -359,7 +363,10 @@ class RePo(Agent):
         """One update: model, multiplier, then actor and value on imagined rollouts."""
         c = self.config
         seq = seq.to(self.device)
-        model_loss, beta_loss, m = self.model_losses(seq)
+        # The forward passes in the run's precision (`autocast_update`); the backward
+        # passes follow the forward's dtypes, parameters and optimiser state stay fp32.
+        with self.fast.autocast(self.device):
+            model_loss, beta_loss, m = self.model_losses(seq)
         filt = m.pop("filter")
         self.model_optimizer.zero_grad(set_to_none=True)
         model_loss.backward()
@@ -369,7 +376,8 @@ class RePo(Agent):
         beta_loss.backward()
         self.beta_optimizer.step()
 
-        actor_loss, value_loss, am = self.actor_value_losses(filt)
+        with self.fast.autocast(self.device):
+            actor_loss, value_loss, am = self.actor_value_losses(filt)
         self.actor_optimizer.zero_grad(set_to_none=True)
         actor_loss.backward()  # reaches the actor only: model and value were frozen
         nn.utils.clip_grad_norm_(self.actor.parameters(), c.grad_clip)

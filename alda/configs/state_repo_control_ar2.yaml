@@ -14,8 +14,10 @@
 # Every RePo value is agents/repo.yaml's (the release's), counted in agent steps as the
 # release counts them: at action repeat 2 the 50-step training sequence spans 100
 # simulator steps, the 15-step imagination 30, as the release tuned them; at 8, four
-# times that. 12,000 updates each, at 3.9-4.8 s an update on one core (the 2026-12-21
-# control): about 13-16 core-hours a run.
+# times that. 12,000 updates each: about 4-5 core-hours a run where speed.precision=auto
+# picks bf16 (RePo's whole update takes it: 1.25 s of CPU an update on a Zen 5 EPYC with
+# AVX512-BF16, against 3.1 s in fp32), 13-16 in fp32 (3.9-4.8 s an update on a Zen 3
+# core, the 2026-12-21 control).
 #   MUJOCO_GL=egl alda train --config state_repo_control_ar2 --out runs/state_repo_ar2_s1
 task_preset: cartpole_balance
 agent_name: repo_state
@@ -34,3 +36,5 @@ train:
 agent:
   train_every: 500
   train_steps: 100
+speed:
+  precision: auto  # bf16 where the CPU has it natively: RePo's whole update takes it

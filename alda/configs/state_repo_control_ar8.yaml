@@ -22,3 +22,5 @@ train:
 agent:
   train_every: 125
   train_steps: 100
+speed:
+  precision: auto  # bf16 where the CPU has it natively: RePo's whole update takes it

@@ -26,29 +26,50 @@ from alda.errors import AldaError
 from alda.networks import conv_layers, run_in_channels_last
 from alda.perf.fastpath import resolve_precision
 from alda.perf.runtime import allocator_state, cpu_model, tune_allocator
-from alda.replay import ReplayBuffer
+from alda.replay import ReplayBuffer, StateReplay
 
 OBS = (9, 64, 64)
 
 
+def bench_observation(agent_name: str, task: str) -> tuple[int, ...]:
+    """What the timed agent reads: 64x64 frame stacks, or for a state agent (sac_state,
+    repo_state) the task's state vector."""
+    if agent_class(agent_name).observation != "state":
+        return OBS
+    env = make_env(task, observation="state")
+    try:
+        return tuple(env.observation_space.shape)
+    finally:
+        env.close()
+
+
 def build_variant(agent_name: str, variant: dict[str, Any], action_dim: int,
-                  batch_size: int = 128) -> Any:
+                  batch_size: int = 128, obs_shape: tuple[int, ...] = OBS) -> Any:
     """The agent a bench variant times: `{"agent": settings, "speed": the speed section,
     "separate_passes": the reference computation (alda only)}`; an agent of transitions
     draws `batch_size` of them, as in a run."""
     cls = SeparatePassesALDA if variant.get("separate_passes") else agent_class(agent_name)
     cfg = build_dataclass(cls.config_class, dict(variant.get("agent", {})), prefix="agent")
     speed = build_dataclass(SpeedConfig, dict(variant.get("speed", {})), prefix="speed")
-    agent = cls(OBS, action_dim, cfg)
+    agent = cls(obs_shape, action_dim, cfg)
     if cls.samples == "transitions":
         set_batch_size(agent, batch_size)
     return agent.use_speed(speed)
 
 
-def _filled_replay(action_dim: int, n: int = 2000, seed: int = 0, side: int = 64
-                   ) -> ReplayBuffer:
-    """A replay of `n` transitions of random side x side frames, episodes of 250."""
+def _filled_replay(action_dim: int, n: int = 2000, seed: int = 0, side: int = 64,
+                   obs_shape: tuple[int, ...] = OBS) -> ReplayBuffer:
+    """A replay of `n` transitions of random side x side frames, or of random state
+    vectors where `obs_shape` is one (a state agent's), episodes of 250."""
     rng = np.random.default_rng(seed)
+    if len(obs_shape) == 1:
+        states = StateReplay(n + 10, obs_shape[0], action_dim, seed=seed)
+        for i in range(n):
+            if i % 250 == 0:
+                states.add_first(rng.normal(size=obs_shape).astype(np.float32))
+            states.add(rng.uniform(-1, 1, action_dim), 0.0,
+                       rng.normal(size=obs_shape).astype(np.float32), False)
+        return states
     obs = (9, side, side)
     buf = ReplayBuffer(n + 10, (3, side, side), action_dim, 3, seed=seed)
     for i in range(n):
@@ -91,15 +112,16 @@ def bf16_timed(bf16: str, device: torch.device) -> tuple[bool, str]:
 
 
 def variants_for(agent_name: str, bf16: bool = True) -> dict[str, dict[str, Any]]:
-    """The variants timed for an agent: fp32 always; bf16 where it has conv stacks on the
-    fast path (and `bf16`); for alda, the straightforward separate passes."""
+    """The variants timed for an agent: fp32 always; bf16 where the precision reaches it
+    (conv stacks on the fast path, or an `autocast_update`) and `bf16`; for alda, the
+    straightforward separate passes."""
     cls = agent_class(agent_name)
     fields = {f.name for f in dataclasses.fields(cls.config_class)}
     # An agent that updates in bursts (RePo: train_steps every train_every steps) is timed
     # per single update.
     burst = {"train_every": 1, "train_steps": 1} if "train_every" in fields else {}
     out: dict[str, dict[str, Any]] = {"fp32": {"agent": burst}}
-    if cls.conv_stacks and bf16:
+    if (cls.conv_stacks or cls.autocast_update) and bf16:
         out["bf16"] = {"agent": burst, "speed": {"precision": "bf16"}}
     if agent_name == "alda":
         out["fp32_straightforward"] = {"agent": burst, "separate_passes": True}
@@ -117,7 +139,7 @@ def _sync(device: torch.device) -> None:
 
 
 def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.device,
-             agent_name: str = "alda") -> tuple[Any, float]:
+             agent_name: str = "alda", obs_shape: tuple[int, ...] = OBS) -> tuple[Any, float]:
     """An agent warmed up on `batches` and its GFLOP per update (counted over two).
 
     A torch.compile'd variant's FLOPs are counted on an eager twin: counting inside the
@@ -126,14 +148,14 @@ def _prepare(cfg: dict[str, Any], batches: list, action_dim: int, device: torch.
     eager_cfg = with_speed(cfg, compile="off")
     batch_size = len(batches[0].reward)  # sequences: unused (the agent's own)
     torch.manual_seed(0)
-    counted = build_variant(agent_name, eager_cfg, action_dim, batch_size).to(device)
+    counted = build_variant(agent_name, eager_cfg, action_dim, batch_size, obs_shape).to(device)
     with FlopCounterMode(display=False) as counter:
         counted.update(OneBatch(batches[0]), 0)
         counted.update(OneBatch(batches[1]), 1)
     torch.manual_seed(0)
     compiled = cfg.get("speed", {}).get("compile", "off") != "off"
-    agent = (build_variant(agent_name, cfg, action_dim, batch_size).to(device) if compiled
-             else counted)
+    agent = (build_variant(agent_name, cfg, action_dim, batch_size, obs_shape).to(device)
+             if compiled else counted)
     for s in range(2):  # warm-up (allocator, oneDNN kernels, compilation)
         agent.update(OneBatch(batches[s]), s)
     return agent, counter.get_total_flops() / 2 / 1e9
@@ -163,7 +185,8 @@ def _update_pair(agent: Any, batches: list, r: int, device: torch.device
 
 def _child_main(conn: Any, cfg: dict[str, Any], batches: list, action_dim: int,
                 device: str, agent_name: str = "alda",
-                agent_modules: list[str] | tuple[str, ...] = ()) -> None:
+                agent_modules: list[str] | tuple[str, ...] = (),
+                obs_shape: tuple[int, ...] = OBS) -> None:
     """A variant timed in its own fresh process, which keeps glibc's default allocator
     (it never calls tune_allocator): what the authors' release runs with. It times one
     pair of updates on the parent's batches whenever the parent asks, so it is
@@ -171,7 +194,7 @@ def _child_main(conn: Any, cfg: dict[str, Any], batches: list, action_dim: int,
     imported to know the agent (alda.agents.worker_imports)."""
     ensure_registered(agent_name, agent_modules)
     dev = torch.device(device)
-    agent, gflop = _prepare(cfg, batches, action_dim, dev, agent_name)
+    agent, gflop = _prepare(cfg, batches, action_dim, dev, agent_name, obs_shape)
     conn.send((gflop, allocator_state()))
     while (r := conn.recv()) is not None:
         conn.send(_update_pair(agent, batches, r, dev))
@@ -180,7 +203,8 @@ def _child_main(conn: Any, cfg: dict[str, Any], batches: list, action_dim: int,
 def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_dim: int,
                  repeats: int, device: torch.device, buf: ReplayBuffer,
                  default_allocator: dict[str, dict[str, Any]] | None = None,
-                 agent_name: str = "alda") -> dict[str, tuple[float, float, float]]:
+                 agent_name: str = "alda", obs_shape: tuple[int, ...] = OBS
+                 ) -> dict[str, tuple[float, float, float]]:
     """{variant: (median ms per update, GFLOP per update, median page faults per update)}.
 
     The variants are timed interleaved, one pair of updates (one with the actor step, one
@@ -195,7 +219,8 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
                for _ in range(4)]
     agents, flops = {}, {}
     for name, cfg in variants.items():
-        agents[name], flops[name] = _prepare(cfg, batches, action_dim, device, agent_name)
+        agents[name], flops[name] = _prepare(cfg, batches, action_dim, device, agent_name,
+                                             obs_shape)
     children = {}
     ctx = mp.get_context("spawn")
     try:
@@ -203,7 +228,8 @@ def time_updates(variants: dict[str, dict[str, Any]], batch_size: int, action_di
             conn, child_conn = ctx.Pipe()
             proc = ctx.Process(target=_child_main, daemon=True,
                                args=(child_conn, cfg, batches, action_dim, str(device),
-                                     agent_name, worker_imports(agent_class(agent_name))))
+                                     agent_name, worker_imports(agent_class(agent_name)),
+                                     obs_shape))
             proc.start()
             flops[name], state = conn.recv()
             if state != "default":
@@ -339,8 +365,9 @@ def env_speed(task: str, suites: list[str], steps: int, device: torch.device,
     """Data collection (sampled actions) on train and evaluation (mean action) per suite:
     agent steps/s including the agent's forward pass; episodes/s from the episode length."""
     out: dict[str, Any] = {}
+    observation = agent_class(agent_name).observation
     for suite in suites:
-        env = make_env(task, suite, seed=0)
+        env = make_env(task, suite, seed=0, observation=observation)
         agent = make(agent_name, env.observation_space.shape, env.action_space.shape[0],
                      dict(agent_config or {}), speed_config).to(device)
         agent.train(False)
@@ -390,7 +417,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
     # bf16 is timed only where it is native or asked for: emulated, one update (and the
     # bf16 matmul below) take many minutes.
     time_bf16, bf16_why = bf16_timed(bf16, device)
-    buf = _filled_replay(action_dim)
+    obs_shape = bench_observation(agent_name, task)
+    buf = _filled_replay(action_dim, obs_shape=obs_shape)
     repeats = 2 if quick else repeats
     results: dict[str, Any] = {"update_ms": {}, "gflop_per_update": {}, "gflops_achieved": {},
                                "page_faults_per_update": {}}
@@ -414,7 +442,8 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
         variants, default = {k: v for k, v in variants.items() if k in only}, {}
     for name, (ms, gflop, faults) in time_updates(variants, batch_size, action_dim, repeats,
                                                   device, buf, default_allocator=default,
-                                                  agent_name=agent_name).items():
+                                                  agent_name=agent_name,
+                                                  obs_shape=obs_shape).items():
         results["update_ms"][name] = ms
         results["page_faults_per_update"][name] = faults
         results["gflop_per_update"][name] = gflop
@@ -435,12 +464,15 @@ def run(batch_size: int = 128, action_dim: int = 6, repeats: int = 7, quick: boo
                             if k != base and (k in variants or base == "release_like")}
     results["allocator"] = {"this_process": allocator_state(),
                             **{k: "default" for k in default}}
-    results["replay_bytes_per_transition"] = ReplayBuffer(
-        1000, (3, 64, 64), action_dim, 3).bytes_per_transition()
-    suites = ["train", "color_hard", "distracting_cs"]
+    results["replay_bytes_per_transition"] = (
+        ReplayBuffer(1000, (3, 64, 64), action_dim, 3) if obs_shape == OBS
+        else StateReplay(1000, obs_shape[0], action_dim)).bytes_per_transition()
+    # A state agent sees no camera: the visual suites do not apply to it.
+    suites = ["train", "color_hard", "distracting_cs"] if obs_shape == OBS else ["train"]
     results["env"] = {} if only is not None else env_speed(
         task, suites, 50 if quick else env_steps, device, agent_name, agent_config)
-    results["config"] = {"agent": agent_name, "batch_size": batch_size,
+    results["config"] = {"agent": agent_name, "observation": list(obs_shape),
+                         "batch_size": batch_size,
                          "sequences": sequence_shape(agent_name),
                          "action_dim": action_dim, "repeats": repeats, "task": task}
     results["machine"] = {"cpu": cpu_model(), "cores": os.cpu_count(),

@@ -107,9 +107,10 @@ def resolve_device(name: str) -> torch.device:
 
 
 def run_precision(cfg: Config, agent: Agent, device: torch.device) -> tuple[str, str]:
-    """(fp32 or bf16, why) of the run's conv stacks: `speed.precision` resolved on
-    `device` (alda/perf/fastpath.py), fp32 for an agent that runs none through the fast path."""
-    if not agent.conv_stacks:
+    """(fp32 or bf16, why) of the run's conv stacks (or whole update, RePo's):
+    `speed.precision` resolved on `device` (alda/perf/fastpath.py), fp32 for an agent
+    that takes no precision setting."""
+    if not agent.takes_precision():
         return "fp32", f"{cfg.agent_name} runs no conv stack through the fast path"
     return resolve_precision(cfg.speed.precision, device)
 
