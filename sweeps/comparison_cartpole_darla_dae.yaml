@@ -11,6 +11,10 @@
 # against the simulator's state on held-out frames, its reconstructions): the DAE 6,400
 # updates at Adam 1e-3, then the beta-VAE for 6,400 at beta 1, J the DAE's 100-unit
 # code (the probe's last row; the beta-VAE's loss was still falling slowly at 6,400).
+# The probes ran in fp32; these runs take speed.precision=auto as every agent of the
+# comparison did, so stage 1 runs in bf16 on a CPU with native bf16 (its losses are in
+# each run's pretrain.csv, and alda analyze's state_probe.csv probes its frozen means:
+# both to check against the probe's).
 #
 # Cost, estimated before the start: stage 1's 12,800 updates about 25 minutes of an idle
 # core on an AVX512-BF16 EPYC (the probe's 18 + 32 minutes were at a third to a half of a
