@@ -219,6 +219,7 @@ def test_bf16_reaches_the_whole_repo_update_and_leaves_its_state_fp32():
                                         r"default would do nothing"):
         make("repo_state", (5,), 1, TINY_REPO).use_speed(SpeedConfig(compile="default"))
 
+
 def tiny(name: str) -> list[str]:
     """A state run of seconds: 40 agent steps an episode, checkpoints every 20,
     evaluations every 20 (one episode), deterministic."""

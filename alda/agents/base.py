@@ -89,7 +89,7 @@ class Agent(nn.Module, abc.ABC):
         if not self.conv_stacks:
             inapplicable = [name for name, set_ in (
                 (f"speed.precision={speed.precision}",
-                 speed.precision == "bf16" and not self.autocast_update),
+                 speed.precision == "bf16" and not self.takes_precision()),
                 (f"speed.compile={speed.compile}", speed.compile != "off"),
                 ("speed.channels_last_layers", bool(speed.channels_last_layers))) if set_]
             if inapplicable:
@@ -97,7 +97,7 @@ class Agent(nn.Module, abc.ABC):
                                 f"path (its class names no conv_stacks): "
                                 f"{', '.join(inapplicable)} would do nothing for it; leave "
                                 "speed.compile off and speed.channels_last_layers empty"
-                                + ("" if self.autocast_update
+                                + ("" if self.takes_precision()
                                    else ", speed.precision at auto or fp32"))
         layers = self.conv_layers()
         unknown = [n for n in speed.channels_last_layers if n not in layers]
@@ -113,10 +113,12 @@ class Agent(nn.Module, abc.ABC):
         self.speed, self.fast = speed, FastPath(speed.precision, speed.compile)
         return self
 
-    def takes_precision(self) -> bool:
+    @classmethod
+    def takes_precision(cls) -> bool:
         """Whether speed.precision reaches any of the agent's arithmetic: through its
-        conv stacks, or its whole update (`autocast_update`)."""
-        return bool(self.conv_stacks) or self.autocast_update
+        conv stacks, or its whole update (`autocast_update`). A class's answer: an
+        instance may add conv stacks (DARLA's DAE), never remove them."""
+        return bool(cls.conv_stacks) or cls.autocast_update
 
     @property
     def device(self) -> torch.device:

@@ -121,7 +121,7 @@ def variants_for(agent_name: str, bf16: bool = True) -> dict[str, dict[str, Any]
     # per single update.
     burst = {"train_every": 1, "train_steps": 1} if "train_every" in fields else {}
     out: dict[str, dict[str, Any]] = {"fp32": {"agent": burst}}
-    if (cls.conv_stacks or cls.autocast_update) and bf16:
+    if cls.takes_precision() and bf16:
         out["bf16"] = {"agent": burst, "speed": {"precision": "bf16"}}
     if agent_name == "alda":
         out["fp32_straightforward"] = {"agent": burst, "separate_passes": True}
