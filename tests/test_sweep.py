@@ -20,8 +20,8 @@ from alda import cli
 from alda.errors import AldaError
 from alda.run.directory import COMMAND_ENV
 from alda.run.lease import Lease
-from alda.sweep.driver import _drive, run_sweep
-from alda.sweep.execution import execute_run, stop_file
+from alda.sweep.driver import WORKER_NICENESS_ENV, _drive, run_sweep, workers_at_driver_priority
+from alda.sweep.execution import execute_run, niceness_warning, stop_file, thread_niceness
 from alda.sweep.root import ABSENT, check_root, config_mismatch, run_state
 from alda.sweep.spec import load_sweep, select_runs
 
@@ -406,6 +406,12 @@ def test_smoke_sweep_killed_midway_finishes_every_run_exactly_once(tmp_path):
         names + ["report", "sweep.yaml"])
     assert not list((root / ".leases").iterdir())
     assert (root / "report" / "report.md").is_file()
+    # every attempt of every run trained at the driver's niceness, not Ray's +15
+    headers = [line for n in names
+               for line in (root / ".logs" / f"{n}.log").read_text().splitlines()
+               if line.startswith("--- ")]
+    assert len(headers) > len(names)  # the killed runs' attempts too
+    assert all(line.endswith(f" nice {thread_niceness()}") for line in headers), headers
 
 
 @pytest.mark.parametrize("path", sorted(SMOKE.parent.glob("*.yaml")), ids=lambda p: p.name)
@@ -725,3 +731,36 @@ def test_the_table_gives_each_running_runs_eta_and_the_sweeps_time_left(tmp_path
     status[one] = status[two] = Status("done")  # nothing running: no estimate
     assert not sweep_module.progress_table(root, sweep, status).splitlines()[1].startswith(
         "left:")
+
+
+def test_a_local_ray_instance_runs_its_workers_at_the_drivers_niceness(monkeypatch):
+    # Ray's raylet starts its workers at +15 (19 at most), where a run beside any other
+    # busy process loses its core; the instance alda sweep starts keeps the driver's.
+    import ray
+
+    monkeypatch.delenv(WORKER_NICENESS_ENV, raising=False)
+    with workers_at_driver_priority(None):
+        ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        assert WORKER_NICENESS_ENV not in os.environ  # only while the raylet started
+        worker = ray.get(ray.remote(thread_niceness).remote())
+    finally:
+        ray.shutdown()
+    assert worker == thread_niceness()
+
+
+def test_a_given_worker_niceness_and_a_clusters_raylets_are_left_as_they_are(monkeypatch):
+    monkeypatch.setenv(WORKER_NICENESS_ENV, "10")
+    with workers_at_driver_priority(None):
+        assert os.environ[WORKER_NICENESS_ENV] == "10"
+    assert os.environ[WORKER_NICENESS_ENV] == "10"
+    monkeypatch.delenv(WORKER_NICENESS_ENV)
+    with workers_at_driver_priority("auto"):  # started by `ray start`, not by us
+        assert WORKER_NICENESS_ENV not in os.environ
+
+
+def test_a_run_at_rays_default_worker_niceness_is_warned_about():
+    assert niceness_warning(0) is None and niceness_warning(14) is None
+    for niceness in (15, 19):
+        warning = niceness_warning(niceness)
+        assert f"at nice {niceness}" in warning and "RAY_worker_niceness=0" in warning

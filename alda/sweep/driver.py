@@ -155,6 +155,30 @@ def progress_table(root: Path, sweep: Sweep, status: dict[str, Status]) -> str:
 
 
 # -------------------------------------------------------------------------------- driver
+# Ray's raylet starts every worker at 15 nice levels above its own (its worker_niceness),
+# and the worker's main thread runs the grid point's training: beside any other busy
+# process the run then loses its core (the kernel's weights give a thread at nice 15 a
+# tenth of a core against one at nice 5, 3% against one at 0). A local instance started
+# here gives its workers the driver's own niceness instead; who wants them lower nices the
+# driver (`nice -n 10 alda sweep ...`) or sets the variable.
+WORKER_NICENESS_ENV = "RAY_worker_niceness"
+
+
+@contextlib.contextmanager
+def workers_at_driver_priority(address: str | None) -> Iterator[None]:
+    """While ray.init starts a local instance (address None): its workers at the
+    driver's niceness, unless RAY_worker_niceness is set already. A cluster's raylets
+    were started by `ray start`, with whatever it was given there (README, "Sweeps")."""
+    if address is not None or WORKER_NICENESS_ENV in os.environ:
+        yield
+        return
+    os.environ[WORKER_NICENESS_ENV] = "0"  # the raylet reads it at its start
+    try:
+        yield
+    finally:
+        del os.environ[WORKER_NICENESS_ENV]
+
+
 def run_sweep(path: str | Path, root: str | Path, address: str | None = None,
               refresh_s: float = 30.0, report: bool = True,
               imports: list[str] | tuple[str, ...] = (),
@@ -172,7 +196,8 @@ def run_sweep(path: str | Path, root: str | Path, address: str | None = None,
     created = not root.exists()
     driver = hold_root(root, sweep)  # before Ray: a second driver is refused at once
     try:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        with workers_at_driver_priority(address):
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
         try:
             if address is not None:
                 check_resources(sweep, [n["Resources"] for n in ray.nodes()

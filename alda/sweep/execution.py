@@ -63,6 +63,27 @@ def stops_when_asked(trainer: Any, path: Path, every_s: float = 1.0) -> Iterator
         watcher.join()
 
 
+# Ray's own default niceness for its workers (its raylet's worker_niceness).
+RAY_WORKER_NICENESS = 15
+
+
+def thread_niceness() -> int:
+    """The calling thread's niceness (on Linux each thread has its own, and a Ray
+    worker's main thread runs the grid point's training)."""
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
+def niceness_warning(niceness: int) -> str | None:
+    """A line for a run's log when its thread runs at Ray's default worker niceness or
+    lower: beside any other busy process it then gets a fraction of its core."""
+    if niceness < RAY_WORKER_NICENESS:
+        return None
+    return (f"alda: warning: this run's thread is at nice {niceness}, Ray's default for "
+            f"its workers (+{RAY_WORKER_NICENESS}): beside other busy processes it gets a "
+            "fraction of a core. Start each node's Ray with RAY_worker_niceness=0 in its "
+            "environment (alda sweep does so for the local Ray instance it starts)")
+
+
 def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
     """Run one grid point to its end, in this process: a new run, or `--resume` of an
     unfinished one. Returns {"status": done | busy | stopped | mismatch | disk full},
@@ -111,7 +132,11 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
         with _RunLog(log) as out, contextlib.redirect_stdout(out), \
                 contextlib.redirect_stderr(out):
             print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {state} run on "
-                  f"{socket.gethostname()} pid {os.getpid()}", flush=True)
+                  f"{socket.gethostname()} pid {os.getpid()} nice {thread_niceness()}",
+                  flush=True)
+            warning = niceness_warning(thread_niceness())
+            if warning:
+                print(warning, flush=True)
             try:
                 if state == "resumable":
                     trainer = Trainer(resume_config(run), run, resume=True)
