@@ -20,8 +20,14 @@ from alda import cli
 from alda.errors import AldaError
 from alda.run.directory import COMMAND_ENV
 from alda.run.lease import Lease
-from alda.sweep.driver import WORKER_NICENESS_ENV, _drive, run_sweep, workers_at_driver_priority
-from alda.sweep.execution import execute_run, niceness_warning, stop_file, thread_niceness
+from alda.sweep.driver import _drive, run_sweep, workers_at_driver_priority
+from alda.sweep.execution import (
+    WORKER_NICENESS_ENV,
+    execute_run,
+    niceness_warning,
+    stop_file,
+    thread_niceness,
+)
 from alda.sweep.root import ABSENT, check_root, config_mismatch, run_state
 from alda.sweep.spec import load_sweep, select_runs
 

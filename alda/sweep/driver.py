@@ -52,7 +52,13 @@ from alda.report import command as report_command
 from alda.run.checkpoints import handling_stop_signals
 from alda.run.lease import Lease, LeaseWriteError, describe_holder
 from alda.run.logs import format_duration
-from alda.sweep.execution import DISK_FULL, describe_disk, execute_run, stop_file
+from alda.sweep.execution import (
+    DISK_FULL,
+    WORKER_NICENESS_ENV,
+    describe_disk,
+    execute_run,
+    stop_file,
+)
 from alda.sweep.root import check_root, config_mismatch, describe_mismatch, run_state
 from alda.sweep.spec import RunSpec, Sweep, load_sweep, select_runs
 
@@ -161,9 +167,6 @@ def progress_table(root: Path, sweep: Sweep, status: dict[str, Status]) -> str:
 # tenth of a core against one at nice 5, 3% against one at 0). A local instance started
 # here gives its workers the driver's own niceness instead; who wants them lower nices the
 # driver (`nice -n 10 alda sweep ...`) or sets the variable.
-WORKER_NICENESS_ENV = "RAY_worker_niceness"
-
-
 @contextlib.contextmanager
 def workers_at_driver_priority(address: str | None) -> Iterator[None]:
     """While ray.init starts a local instance (address None): its workers at the

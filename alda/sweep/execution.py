@@ -63,8 +63,10 @@ def stops_when_asked(trainer: Any, path: Path, every_s: float = 1.0) -> Iterator
         watcher.join()
 
 
-# Ray's own default niceness for its workers (its raylet's worker_niceness).
+# Ray's own default niceness for its workers (its raylet's worker_niceness), and the
+# environment variable that sets it where a raylet starts (alda/sweep/driver.py).
 RAY_WORKER_NICENESS = 15
+WORKER_NICENESS_ENV = "RAY_worker_niceness"
 
 
 def thread_niceness() -> int:
@@ -75,13 +77,13 @@ def thread_niceness() -> int:
 
 def niceness_warning(niceness: int) -> str | None:
     """A line for a run's log when its thread runs at Ray's default worker niceness or
-    lower: beside any other busy process it then gets a fraction of its core."""
+    above: beside any other busy process it then gets a fraction of its core."""
     if niceness < RAY_WORKER_NICENESS:
         return None
     return (f"alda: warning: this run's thread is at nice {niceness}, Ray's default for "
             f"its workers (+{RAY_WORKER_NICENESS}): beside other busy processes it gets a "
-            "fraction of a core. Start each node's Ray with RAY_worker_niceness=0 in its "
-            "environment (alda sweep does so for the local Ray instance it starts)")
+            f"fraction of a core. Start each node's Ray with {WORKER_NICENESS_ENV}=0 in "
+            "its environment (alda sweep does so for the local Ray instance it starts)")
 
 
 def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
@@ -131,10 +133,10 @@ def execute_run(root: str, spec: dict[str, Any]) -> dict[str, Any]:
             return {"status": "done"}
         with _RunLog(log) as out, contextlib.redirect_stdout(out), \
                 contextlib.redirect_stderr(out):
+            niceness = thread_niceness()
             print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {state} run on "
-                  f"{socket.gethostname()} pid {os.getpid()} nice {thread_niceness()}",
-                  flush=True)
-            warning = niceness_warning(thread_niceness())
+                  f"{socket.gethostname()} pid {os.getpid()} nice {niceness}", flush=True)
+            warning = niceness_warning(niceness)
             if warning:
                 print(warning, flush=True)
             try:
