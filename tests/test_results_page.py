@@ -1,9 +1,11 @@
 """The results pages say what the committed runs say: every table between
 `<!-- begin generated: NAME (alda report) -->` and `<!-- end generated: NAME -->` on
 docs/results/README.md and README.md is the table `alda report` writes from the committed
-cartpole-balance runs today (regenerated here with the collection's own --versus and
---reference), and every relative link and image on the results pages and README names a
-file of the repository (and, for a `#fragment` into a Markdown page, one of its headings)."""
+runs today (the cartpole-balance comparison's, regenerated with the collection's own
+--versus and --reference; README's table of every task, regenerated with
+scripts/report_every_task.py over both comparisons), and every relative link and image on
+the results pages and README names a file of the repository (and, for a `#fragment` into
+a Markdown page, one of its headings)."""
 
 from __future__ import annotations
 
@@ -17,6 +19,8 @@ from alda.report.command import report
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 COMPARISON = RESULTS / "comparison_cartpole"
+BALL_IN_CUP = RESULTS / "comparison_ball_in_cup"
+EVERY_TASK = RESULTS / "every_task"
 RESULTS_PAGE = RESULTS / "README.md"
 PAGES = [ROOT / "README.md", RESULTS_PAGE, RESULTS / "reproduce.md",
          RESULTS / "earlier_experiments.md", RESULTS / "comparison_runs.md"]
@@ -48,10 +52,10 @@ def cells(line: str) -> list[str]:
     return line.strip()[1:-1].split("|")
 
 
-def columns(table: list[str], keep: list[str]) -> list[str]:
-    """The table with only its first two columns and the columns headed `keep`."""
+def columns(table: list[str], keep: list[str], lead: int = 2) -> list[str]:
+    """The table with only its first `lead` columns and the columns headed `keep`."""
     header = [c.strip() for c in cells(table[0])]
-    index = [0, 1] + [header.index(name) for name in keep]
+    index = list(range(lead)) + [header.index(name) for name in keep]
     return ["|" + "|".join(cells(line)[i] for i in index) + "|" for line in table]
 
 
@@ -59,6 +63,9 @@ def rows_where(table: list[str], column: str, value: str) -> list[str]:
     header = [c.strip() for c in cells(table[0])]
     at = header.index(column)
     return table[:2] + [line for line in table[2:] if cells(line)[at].strip() == value]
+
+
+ZERO_SHOT = ["`train`", "`color_hard`", "`distracting_cs`"]
 
 
 def expected_blocks(report_md: str) -> dict[str, str]:
@@ -74,14 +81,20 @@ def expected_blocks(report_md: str) -> dict[str, str]:
     overview = after("final return per agent and suite")
     blocks = {
         "overview": overview,
-        "overview-zero-shot": columns(overview, ["`train`", "`color_hard`",
-                                                 "`distracting_cs`"]),
+        "overview-zero-shot": columns(overview, ZERO_SHOT),
         "retention": after("retention"),
         "versus": headed("| suite | agent | alda |"),
         "disentanglement-train": rows_where(headed("| agent | suite | latents |"),
                                             "suite", "train"),
     }
     return {name: "\n".join(lines) for name, lines in blocks.items()}
+
+
+def every_task_blocks(report_md: str) -> dict[str, str]:
+    """README's table of every task (task, agent, n and the zero-shot suites) from the
+    report over both comparisons."""
+    table = next(t for h, t in tables(report_md) if h.startswith("Every task"))
+    return {"every-task": "\n".join(columns(table, ZERO_SHOT, lead=3))}
 
 
 @pytest.fixture(scope="module")
@@ -99,16 +112,29 @@ def regenerated(tmp_path_factory, load_script) -> str:
     return (out / "report.md").read_text()
 
 
+@pytest.fixture(scope="module")
+def every_task(tmp_path_factory, load_script) -> str:
+    """The report over every comparison as scripts/report_every_task.py writes it today."""
+    out = tmp_path_factory.mktemp("every_task") / "report"
+    assert load_script("report_every_task").main(
+        [str(COMPARISON), str(BALL_IN_CUP), "--out", str(out)]) == 0
+    return (out / "report.md").read_text()
+
+
 def test_the_committed_report_is_what_alda_report_writes(regenerated):
     assert (COMPARISON / "report" / "report.md").read_text() == regenerated
 
 
+def test_the_committed_report_of_every_task_is_what_the_script_writes(every_task):
+    assert (EVERY_TASK / "report.md").read_text() == every_task
+
+
 @pytest.mark.parametrize("page, required", [
     (RESULTS_PAGE, {"overview", "retention", "versus", "disentanglement-train"}),
-    (ROOT / "README.md", {"overview-zero-shot"}),
+    (ROOT / "README.md", {"every-task"}),
 ])
-def test_generated_blocks_equal_the_report(regenerated, page, required):
-    expected = expected_blocks(regenerated)
+def test_generated_blocks_equal_the_report(regenerated, every_task, page, required):
+    expected = {**expected_blocks(regenerated), **every_task_blocks(every_task)}
     text = page.read_text()
     blocks = [(m["name"], m["body"].strip()) for m in BLOCK.finditer(text)]
     names = {name for name, _ in blocks}
