@@ -154,6 +154,22 @@ def collected_runs(out: Path) -> list[Path]:
     return sorted(r for r in out.glob("*") if (r / "summary.json").is_file() and reads_frames(r))
 
 
+def report_arguments(out: Path, constants: tuple[float, ...], dest: Path) -> list[str]:
+    """The `alda report` command line of a results folder's report, written to `dest`:
+    its collected runs, ALDA against each baseline once an ALDA run is in (as the study
+    reads it), the constant actions' levels and the folder's published numbers where it
+    has them. The results pages' tests regenerate the committed reports with it."""
+    from alda.report.runs import load_run
+
+    collected = collected_runs(out)
+    versus = (["--versus", "alda"] if any(load_run(r).agent == "alda" for r in collected)
+              else [])
+    published = (["--published", str(out / "published.csv")]
+                 if (out / "published.csv").is_file() else [])
+    return ["report", *map(str, collected), "--out", str(dest), *versus,
+            *constant_references(out, constants), *published]
+
+
 def official_table(out: Path) -> None:
     """out/official_eval.md: per agent and suite, every collected run's official return
     at its final step, their centre and interval as alda report computes them, and n; once
@@ -263,16 +279,7 @@ def main() -> int:
             official_eval(run, dest, args.colors, args.videos)
     collected = collected_runs(args.out)
     if collected:
-        from alda.report.runs import load_run
-
-        # ALDA against each baseline, as the study reads it, once an ALDA run is in.
-        versus = (["--versus", "alda"] if any(load_run(r).agent == "alda" for r in collected)
-                  else [])
-        # The baselines' published numbers beside their runs, where the folder has them.
-        published = (["--published", str(args.out / "published.csv")]
-                     if (args.out / "published.csv").is_file() else [])
-        alda("report", *map(str, collected), "--out", str(args.out / "report"), *versus,
-             *constant_references(args.out, tuple(args.constants)), *published)
+        alda(*report_arguments(args.out, tuple(args.constants), args.out / "report"))
     official_table(args.out)
     print(f"{len(done)} of {len(runs)} runs collected into {args.out} ({len(collected)} "
           "there in all)")

@@ -14,8 +14,6 @@ from pathlib import Path
 
 import pytest
 
-from alda.report.command import report
-
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 COMPARISON = RESULTS / "comparison_cartpole"
@@ -68,26 +66,26 @@ def rows_where(table: list[str], column: str, value: str) -> list[str]:
 ZERO_SHOT = ["`train`", "`color_hard`", "`distracting_cs`"]
 
 
-def expected_blocks(report_md: str) -> dict[str, str]:
-    """Every block name a page may use, and the table it must hold, from report.md."""
+def expected_blocks(report_md: str, prefix: str = "") -> dict[str, str]:
+    """Every block name a page may use for one comparison (named `prefix` + NAME), and
+    the table it must hold, from that comparison's report.md."""
     found = tables(report_md)
 
-    def after(heading_part: str) -> list[str]:
-        return next(t for h, t in found if heading_part in h)
+    def after(heading_part: str) -> list[str] | None:
+        return next((t for h, t in found if heading_part in h), None)
 
-    def headed(start: str) -> list[str]:
-        return next(t for _, t in found if t[0].startswith(start))
+    def headed(start: str) -> list[str] | None:
+        return next((t for _, t in found if t[0].startswith(start)), None)
 
-    overview = after("final return per agent and suite")
+    latents = headed("| agent | suite | latents |")
     blocks = {
-        "overview": overview,
-        "overview-zero-shot": columns(overview, ZERO_SHOT),
+        "overview": after("final return per agent and suite"),
         "retention": after("retention"),
         "versus": headed("| suite | agent | alda |"),
-        "disentanglement-train": rows_where(headed("| agent | suite | latents |"),
-                                            "suite", "train"),
+        "published": after("against published numbers"),
+        "disentanglement-train": latents and rows_where(latents, "suite", "train"),
     }
-    return {name: "\n".join(lines) for name, lines in blocks.items()}
+    return {prefix + name: "\n".join(lines) for name, lines in blocks.items() if lines}
 
 
 def every_task_blocks(report_md: str) -> dict[str, str]:
@@ -97,19 +95,32 @@ def every_task_blocks(report_md: str) -> dict[str, str]:
     return {"every-task": "\n".join(columns(table, ZERO_SHOT, lead=3))}
 
 
+def regenerate(load_script, folder: Path, constants: tuple[float, ...], dest: Path) -> str:
+    """report.md as `alda report` writes it today from a folder's committed runs, with the
+    arguments scripts/collect_comparison.py gives it (`constants`: its --constants)."""
+    collect = load_script("collect_comparison")
+    collect.alda(*collect.report_arguments(folder, constants, dest))
+    return (dest / "report.md").read_text()
+
+
 @pytest.fixture(scope="module")
 def regenerated(tmp_path_factory, load_script) -> str:
-    """report.md as `alda report` writes it today from the committed runs, with the
-    arguments scripts/collect_comparison.py gives it."""
+    """The cartpole comparison's report: its 21 runs, ALDA against each, no force."""
     collect = load_script("collect_comparison")
-    reference = collect.zero_force_reference(COMPARISON)
-    assert reference == ["--reference", "no force (mean of 3 seeds)=752.1"]
-    label, value = reference[1].rsplit("=", 1)
-    runs = sorted(COMPARISON.glob("cartpole-balance__*"))
-    assert len(runs) == 21
-    out = tmp_path_factory.mktemp("report")
-    report(runs, out, versus="alda", references={label: float(value)})
-    return (out / "report.md").read_text()
+    args = collect.report_arguments(COMPARISON, (0.0,), Path("unused"))
+    assert args[args.index("--versus"):] == [
+        "--versus", "alda", "--reference", "no force (mean of 3 seeds)=752.1"]
+    assert len([a for a in args if "/cartpole-balance__" in a]) == 21
+    return regenerate(load_script, COMPARISON, (0.0,),
+                      tmp_path_factory.mktemp("cartpole") / "report")
+
+
+@pytest.fixture(scope="module")
+def ball_in_cup(tmp_path_factory, load_script) -> str:
+    """The ball_in_cup comparison's report over the runs collected so far, as the
+    collection writes it (`--constants 0 1`, its published numbers)."""
+    return regenerate(load_script, BALL_IN_CUP, (0.0, 1.0),
+                      tmp_path_factory.mktemp("ball_in_cup") / "report")
 
 
 @pytest.fixture(scope="module")
@@ -125,16 +136,23 @@ def test_the_committed_report_is_what_alda_report_writes(regenerated):
     assert (COMPARISON / "report" / "report.md").read_text() == regenerated
 
 
+def test_the_committed_ball_in_cup_report_is_what_alda_report_writes(ball_in_cup):
+    assert (BALL_IN_CUP / "report" / "report.md").read_text() == ball_in_cup
+
+
 def test_the_committed_report_of_every_task_is_what_the_script_writes(every_task):
     assert (EVERY_TASK / "report.md").read_text() == every_task
 
 
 @pytest.mark.parametrize("page, required", [
-    (RESULTS_PAGE, {"overview", "retention", "versus", "disentanglement-train"}),
+    (RESULTS_PAGE, {"overview", "retention", "versus", "disentanglement-train",
+                    "ball_in_cup-overview", "ball_in_cup-published"}),
     (ROOT / "README.md", {"every-task"}),
 ])
-def test_generated_blocks_equal_the_report(regenerated, every_task, page, required):
-    expected = {**expected_blocks(regenerated), **every_task_blocks(every_task)}
+def test_generated_blocks_equal_the_report(regenerated, ball_in_cup, every_task, page,
+                                           required):
+    expected = {**expected_blocks(regenerated), **expected_blocks(ball_in_cup, "ball_in_cup-"),
+                **every_task_blocks(every_task)}
     text = page.read_text()
     blocks = [(m["name"], m["body"].strip()) for m in BLOCK.finditer(text)]
     names = {name for name, _ in blocks}
