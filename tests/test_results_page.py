@@ -1,8 +1,8 @@
 """The results pages say what the committed runs say: every table between
 `<!-- begin generated: NAME (alda report) -->` and `<!-- end generated: NAME -->` on
 docs/results/README.md and README.md is the table `alda report` writes from the committed
-runs today (the cartpole-balance comparison's, regenerated with the collection's own
---versus and --reference; README's table of every task, regenerated with
+runs today (each comparison's, cartpole-balance and ball_in_cup-catch, regenerated with
+the collection's own command line; README's table of every task, regenerated with
 scripts/report_every_task.py over both comparisons), and every relative link and image on
 the results pages and README names a file of the repository (and, for a `#fragment` into
 a Markdown page, one of its headings)."""
@@ -95,32 +95,32 @@ def every_task_blocks(report_md: str) -> dict[str, str]:
     return {"every-task": "\n".join(columns(table, ZERO_SHOT, lead=3))}
 
 
-def regenerate(load_script, folder: Path, constants: tuple[float, ...], dest: Path) -> str:
-    """report.md as `alda report` writes it today from a folder's committed runs, with the
-    arguments scripts/collect_comparison.py gives it (`constants`: its --constants)."""
-    collect = load_script("collect_comparison")
-    collect.alda(*collect.report_arguments(folder, constants, dest))
-    return (dest / "report.md").read_text()
+def regenerate(collect, args: list[str]) -> str:
+    """report.md as `alda report` writes it today with `args`, the command line
+    scripts/collect_comparison.py (`collect`) gives a folder's committed runs."""
+    collect.alda(*args)
+    return (Path(args[args.index("--out") + 1]) / "report.md").read_text()
 
 
 @pytest.fixture(scope="module")
 def regenerated(tmp_path_factory, load_script) -> str:
     """The cartpole comparison's report: its 21 runs, ALDA against each, no force."""
     collect = load_script("collect_comparison")
-    args = collect.report_arguments(COMPARISON, (0.0,), Path("unused"))
+    args = collect.report_arguments(COMPARISON, (0.0,),
+                                    tmp_path_factory.mktemp("cartpole") / "report")
     assert args[args.index("--versus"):] == [
         "--versus", "alda", "--reference", "no force (mean of 3 seeds)=752.1"]
     assert len([a for a in args if "/cartpole-balance__" in a]) == 21
-    return regenerate(load_script, COMPARISON, (0.0,),
-                      tmp_path_factory.mktemp("cartpole") / "report")
+    return regenerate(collect, args)
 
 
 @pytest.fixture(scope="module")
 def ball_in_cup(tmp_path_factory, load_script) -> str:
     """The ball_in_cup comparison's report over the runs collected so far, as the
     collection writes it (`--constants 0 1`, its published numbers)."""
-    return regenerate(load_script, BALL_IN_CUP, (0.0, 1.0),
-                      tmp_path_factory.mktemp("ball_in_cup") / "report")
+    collect = load_script("collect_comparison")
+    return regenerate(collect, collect.report_arguments(
+        BALL_IN_CUP, (0.0, 1.0), tmp_path_factory.mktemp("ball_in_cup") / "report"))
 
 
 @pytest.fixture(scope="module")
