@@ -23,76 +23,10 @@ RESULTS_PAGE = RESULTS / "README.md"
 PAGES = [ROOT / "README.md", RESULTS_PAGE, RESULTS / "reproduce.md",
          RESULTS / "earlier_experiments.md", RESULTS / "comparison_runs.md"]
 
-BLOCK = re.compile(r"<!-- begin generated: (?P<name>[\w-]+) \(alda report\) -->\n"
-                   r"(?P<body>.*?)\n<!-- end generated: (?P=name) -->", re.S)
-
-
-def tables(markdown: str) -> list[tuple[str, list[str]]]:
-    """Each table of a Markdown text (consecutive lines starting with '|') with the last
-    heading above it."""
-    found: list[tuple[str, list[str]]] = []
-    heading, current = "", None
-    for line in markdown.splitlines():
-        if line.startswith("|"):
-            if current is None:
-                current = []
-                found.append((heading, current))
-            current.append(line)
-            continue
-        current = None
-        if line.startswith("#"):
-            heading = line.lstrip("#").strip()
-    return found
-
-
-def cells(line: str) -> list[str]:
-    """A table row's cells, unstripped, so that joining them gives the row back."""
-    return line.strip()[1:-1].split("|")
-
-
-def columns(table: list[str], keep: list[str], lead: int = 2) -> list[str]:
-    """The table with only its first `lead` columns and the columns headed `keep`."""
-    header = [c.strip() for c in cells(table[0])]
-    index = list(range(lead)) + [header.index(name) for name in keep]
-    return ["|" + "|".join(cells(line)[i] for i in index) + "|" for line in table]
-
-
-def rows_where(table: list[str], column: str, value: str) -> list[str]:
-    header = [c.strip() for c in cells(table[0])]
-    at = header.index(column)
-    return table[:2] + [line for line in table[2:] if cells(line)[at].strip() == value]
-
-
-ZERO_SHOT = ["`train`", "`color_hard`", "`distracting_cs`"]
-
-
-def expected_blocks(report_md: str, prefix: str = "") -> dict[str, str]:
-    """Every block name a page may use for one comparison (named `prefix` + NAME), and
-    the table it must hold, from that comparison's report.md."""
-    found = tables(report_md)
-
-    def after(heading_part: str) -> list[str] | None:
-        return next((t for h, t in found if heading_part in h), None)
-
-    def headed(start: str) -> list[str] | None:
-        return next((t for _, t in found if t[0].startswith(start)), None)
-
-    latents = headed("| agent | suite | latents |")
-    blocks = {
-        "overview": after("final return per agent and suite"),
-        "retention": after("retention"),
-        "versus": headed("| suite | agent | alda |"),
-        "published": after("against published numbers"),
-        "disentanglement-train": latents and rows_where(latents, "suite", "train"),
-    }
-    return {prefix + name: "\n".join(lines) for name, lines in blocks.items() if lines}
-
-
-def every_task_blocks(report_md: str) -> dict[str, str]:
-    """README's table of every task (task, agent, n and the zero-shot suites) from the
-    report over both comparisons."""
-    table = next(t for h, t in tables(report_md) if h.startswith("Every task"))
-    return {"every-task": "\n".join(columns(table, ZERO_SHOT, lead=3))}
+@pytest.fixture(scope="module")
+def pages(load_script):
+    """scripts/fill_result_pages.py: the tables a page may quote, and the filling."""
+    return load_script("fill_result_pages")
 
 
 def regenerate(collect, args: list[str]) -> str:
@@ -149,12 +83,13 @@ def test_the_committed_report_of_every_task_is_what_the_script_writes(every_task
                     "ball_in_cup-overview", "ball_in_cup-published"}),
     (ROOT / "README.md", {"every-task"}),
 ])
-def test_generated_blocks_equal_the_report(regenerated, ball_in_cup, every_task, page,
-                                           required):
-    expected = {**expected_blocks(regenerated), **expected_blocks(ball_in_cup, "ball_in_cup-"),
-                **every_task_blocks(every_task)}
+def test_generated_blocks_equal_the_report(pages, regenerated, ball_in_cup, every_task,
+                                           page, required):
+    expected = {**pages.expected_blocks(regenerated),
+                **pages.expected_blocks(ball_in_cup, "ball_in_cup-"),
+                **pages.every_task_blocks(every_task)}
     text = page.read_text()
-    blocks = [(m["name"], m["body"].strip()) for m in BLOCK.finditer(text)]
+    blocks = pages.page_blocks(text)
     names = {name for name, _ in blocks}
     assert required <= names, f"{page.name} lacks the generated blocks {required - names}"
     # a begin marker without its end (or a misspelt name) would otherwise go unchecked
@@ -163,7 +98,7 @@ def test_generated_blocks_equal_the_report(regenerated, ball_in_cup, every_task,
         assert name in expected, f"{page.name}: no generated table is called {name!r}"
         assert body == expected[name], (
             f"{page.name}: the block {name!r} differs from alda report's table; "
-            f"copy it again from the report")
+            f"run scripts/fill_result_pages.py")
 
 
 def slug(heading: str) -> str:
@@ -213,3 +148,39 @@ def test_every_relative_link_resolves(page):
         elif fragment and resolved.suffix == ".md" and fragment not in anchors(resolved):
             broken.append(f"{target} (no heading #{fragment})")
     assert not broken, f"{page.relative_to(ROOT)}: " + "; ".join(broken)
+
+
+REPORT = """# Report
+
+### cartpole-balance: final return per agent and suite
+
+| agent | n | `train` |
+|---|---|---|
+| alda | 3 | 900.0 |
+"""
+
+
+def test_filling_replaces_a_stale_block_and_keeps_the_prose(pages):
+    page = ("Prose before.\n<!-- begin generated: overview (alda report) -->\n"
+            "| agent | n | `train` |\n|---|---|---|\n| alda | 3 | 1.0 |\n"
+            "<!-- end generated: overview -->\nProse after.\n")
+    blocks = pages.expected_blocks(REPORT)
+    assert blocks == {"overview": "| agent | n | `train` |\n|---|---|---|\n| alda | 3 | 900.0 |"}
+    new = pages.filled(page, blocks)
+    assert new == page.replace("| 1.0 |", "| 900.0 |")
+    assert pages.filled(new, blocks) == new
+
+
+def test_filling_refuses_an_unknown_name_or_an_unmatched_marker(pages):
+    blocks = pages.expected_blocks(REPORT)
+    unknown = ("<!-- begin generated: overveiw (alda report) -->\n|x|\n"
+               "<!-- end generated: overveiw -->\n")
+    with pytest.raises(ValueError, match="overveiw.*known: overview"):
+        pages.filled(unknown, blocks)
+    unmatched = "<!-- begin generated: overview (alda report) -->\n|x|\n"
+    with pytest.raises(ValueError, match="no matching end marker"):
+        pages.filled(unmatched, blocks)
+
+
+def test_the_committed_pages_are_filled_from_the_committed_reports(pages):
+    assert pages.main(["--check"]) == 0
